@@ -1,0 +1,312 @@
+"""Camera: intrinsics, a registered distortion model, image size and pose; pixels to rays and back.
+
+Conventions (stated once, in ``calib.conventions``): OpenCV camera axes (x right, y down, z forward),
+``X_cam = R @ X_world + t``, pixel (0, 0) is the centre of the top-left pixel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import conventions
+from .errors import CalibrationError
+from .models import REGISTRY, get_model
+from .models.inverse import undistort
+
+#: A stored rotation may deviate from orthonormal by this much (max |R^T R - I|) and is then projected to
+#: the nearest rotation (SVD). Real files store rotations to ~1e-6 (instant-ngp's fox frames); 1e-4 leaves
+#: two orders of margin and still rejects anything that is not meant to be a rotation.
+ROTATION_TOLERANCE = 1e-4
+
+#: Newton refinement of the inverse stops when the forward model reproduces the pixel to this many pixels.
+#: Far below the 1e-6 px round-trip bound, and still ~1e4 ulps above float64 resolution at 4k pixels.
+INVERSE_PIXEL_TOLERANCE = 1e-9
+
+
+def nearest_rotation(R: np.ndarray, source: str | None = None) -> np.ndarray:
+    """Project an almost-orthonormal 3x3 matrix to the nearest rotation; reject one that is far from it."""
+    R = np.asarray(R, dtype=np.float64)
+    if R.shape != (3, 3):
+        raise CalibrationError(f"rotation must be 3x3, got shape {R.shape}", source)
+    if not np.all(np.isfinite(R)):
+        raise CalibrationError("rotation has NaN or inf entries", source)
+    err = np.abs(R.T @ R - np.eye(3)).max()
+    if err > ROTATION_TOLERANCE or np.linalg.det(R) <= 0:
+        raise CalibrationError(
+            f"rotation is not orthonormal (max |R^T R - I| = {err:.2g}, det = {np.linalg.det(R):.3g}; "
+            f"tolerance {ROTATION_TOLERANCE:g})",
+            source,
+        )
+    U, _, Vt = np.linalg.svd(R)
+    return U @ Vt
+
+
+class Camera:
+    """A calibrated camera.
+
+    Parameters
+    ----------
+    K : (3, 3) array_like
+        ``[[fx, skew, cx], [0, fy, cy], [0, 0, 1]]``, OpenCV pixel convention.
+    dist : (P,) array_like, optional
+        Distortion coefficients in OpenCV's order for ``model``; ``None`` means none.
+    model : str
+        Registry name: ``"pinhole"``, ``"opencv"`` (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4 [tx ty]]]]) or
+        ``"fisheye"`` (OpenCV equidistant k1..k4).
+    width, height : int
+        Image size in pixels.
+    R : (3, 3) array_like, optional
+        World-to-camera rotation; identity by default. Re-orthonormalised within ``ROTATION_TOLERANCE``.
+    t : (3,) array_like, optional
+        World-to-camera translation; zero by default.
+    name : str, optional
+        View name (image name where the file has one).
+    source : str, optional
+        The file this camera was read from, named in error messages.
+
+    Examples
+    --------
+    >>> cam = Camera([[500, 0, 319.5], [0, 500, 239.5], [0, 0, 1]], width=640, height=480)
+    >>> o, d, valid = cam.pixel_rays(np.array([[319.5, 239.5]]))
+    >>> d.round(12).tolist(), bool(valid[0])
+    ([[0.0, 0.0, 1.0]], True)
+    """
+
+    def __init__(self, K, dist=None, model="pinhole", width=None, height=None, R=None, t=None, name=None,
+                 source=None):
+        self.source = source
+        self.name = name
+        K = np.array(K, dtype=np.float64)
+        if K.shape != (3, 3):
+            raise CalibrationError(f"camera matrix K must be 3x3, got shape {K.shape}", source)
+        if not np.all(np.isfinite(K)):
+            raise CalibrationError("camera matrix K has NaN or inf entries", source)
+        if K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise CalibrationError(f"focal length must be positive (fx={K[0, 0]:g}, fy={K[1, 1]:g})", source)
+        if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
+            raise CalibrationError("camera matrix K must have the form [[fx,s,cx],[0,fy,cy],[0,0,1]]", source)
+        self.K = K
+
+        if model not in REGISTRY:
+            raise CalibrationError(f"unknown distortion model {model!r} (known: {', '.join(REGISTRY)})", source)
+        self.model = model
+        dist = np.zeros(0) if dist is None else np.array(dist, dtype=np.float64).ravel()
+        if not np.all(np.isfinite(dist)):
+            raise CalibrationError("distortion coefficients have NaN or inf entries", source)
+        m = get_model(model)
+        if dist.size not in m.param_counts:
+            raise CalibrationError(
+                f"distortion model {model!r} takes {' or '.join(map(str, m.param_counts))} coefficients, "
+                f"got {dist.size}", source)
+        self.dist = dist
+
+        for label, value in (("width", width), ("height", height)):
+            if value is None or not np.isfinite(value) or int(value) != value or value <= 0:
+                raise CalibrationError(f"image {label} must be a positive integer, got {value!r}", source)
+        self.width = int(width)
+        self.height = int(height)
+
+        self.R = np.eye(3) if R is None else nearest_rotation(R, source)
+        t = np.zeros(3) if t is None else np.array(t, dtype=np.float64).ravel()
+        if t.shape != (3,) or not np.all(np.isfinite(t)):
+            raise CalibrationError(f"translation must be 3 finite numbers, got {t.tolist()}", source)
+        self.t = t
+
+    # ------------------------------------------------------------------ pose
+    @property
+    def fx(self) -> float:
+        return float(self.K[0, 0])
+
+    @property
+    def fy(self) -> float:
+        return float(self.K[1, 1])
+
+    @property
+    def cx(self) -> float:
+        return float(self.K[0, 2])
+
+    @property
+    def cy(self) -> float:
+        return float(self.K[1, 2])
+
+    @property
+    def skew(self) -> float:
+        return float(self.K[0, 1])
+
+    @property
+    def center(self) -> np.ndarray:
+        """Camera centre in world coordinates, ``-R^T t``."""
+        return -self.R.T @ self.t
+
+    @property
+    def cam_from_world(self) -> np.ndarray:
+        """4x4 world-to-camera transform."""
+        T = np.eye(4)
+        T[:3, :3] = self.R
+        T[:3, 3] = self.t
+        return T
+
+    @property
+    def world_from_cam(self) -> np.ndarray:
+        """4x4 camera-to-world transform (OpenCV camera axes)."""
+        T = np.eye(4)
+        T[:3, :3] = self.R.T
+        T[:3, 3] = self.center
+        return T
+
+    def to_opengl_c2w(self) -> np.ndarray:
+        """4x4 camera-to-world in the OpenGL / NeRF convention (camera looks down -z, y up)."""
+        return conventions.opengl_c2w_from_cam_from_world(self.R, self.t)
+
+    @classmethod
+    def from_opengl_c2w(cls, c2w, K, dist=None, model="pinhole", width=None, height=None, name=None,
+                        source=None) -> "Camera":
+        """A camera whose pose is given as an OpenGL / NeRF camera-to-world 4x4."""
+        c2w = np.asarray(c2w, dtype=np.float64)
+        if c2w.shape not in ((4, 4), (3, 4)) or not np.all(np.isfinite(c2w)):
+            raise CalibrationError("camera-to-world transform must be a finite 3x4 or 4x4 matrix", source)
+        R_gl = nearest_rotation(c2w[:3, :3], source)
+        c2w = c2w.copy()
+        c2w[:3, :3] = R_gl
+        R, t = conventions.cam_from_world_from_opengl_c2w(c2w)
+        return cls(K, dist, model, width, height, R, t, name, source)
+
+    def with_pose(self, R, t, name=None) -> "Camera":
+        """The same intrinsics at another pose."""
+        return Camera(self.K, self.dist, self.model, self.width, self.height, R, t,
+                      self.name if name is None else name, self.source)
+
+    def look_at(self, eye, target, up=(0.0, 0.0, 1.0), name=None) -> "Camera":
+        """The same intrinsics placed at ``eye`` looking at ``target`` (image y axis towards -``up``)."""
+        eye = np.asarray(eye, dtype=np.float64)
+        z = np.asarray(target, dtype=np.float64) - eye
+        z /= np.linalg.norm(z)
+        up = np.asarray(up, dtype=np.float64)
+        x = np.cross(z, -up)
+        if np.linalg.norm(x) < 1e-12:  # looking along up: any perpendicular will do
+            x = np.cross(z, [1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.cross(z, [0.0, 1.0, 0.0])
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        R = np.stack([x, y, z])
+        return self.with_pose(R, -R @ eye, name)
+
+    # ------------------------------------------------------------- intrinsics
+    @property
+    def distortion(self):
+        return get_model(self.model)
+
+    @property
+    def has_distortion(self) -> bool:
+        """False when there is nothing to undistort (pinhole, or every coefficient zero)."""
+        return self.model != "pinhole" and bool(np.any(self.dist != 0))
+
+    def normalized_from_pixel(self, pixels: np.ndarray) -> np.ndarray:
+        """(N, 2) pixels -> (N, 2) distorted normalised coordinates, inverting K (skew included)."""
+        pixels = np.asarray(pixels, dtype=np.float64)
+        y = (pixels[:, 1] - self.cy) / self.fy
+        x = (pixels[:, 0] - self.cx - self.skew * y) / self.fx
+        return np.stack([x, y], axis=1)
+
+    def pixel_from_normalized(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) distorted normalised coordinates -> (N, 2) pixels, applying K."""
+        xy = np.asarray(xy, dtype=np.float64)
+        u = self.fx * xy[:, 0] + self.skew * xy[:, 1] + self.cx
+        v = self.fy * xy[:, 1] + self.cy
+        return np.stack([u, v], axis=1)
+
+    def pixel_grid(self) -> np.ndarray:
+        """(H*W, 2) float64 pixel centres, row-major (index = v * width + u)."""
+        u, v = np.meshgrid(np.arange(self.width, dtype=np.float64), np.arange(self.height, dtype=np.float64))
+        return np.stack([u.ravel(), v.ravel()], axis=1)
+
+    def max_radius(self) -> float:
+        """Undistorted radius on z = 1 beyond which the distortion folds over (inf when it never does)."""
+        return self.distortion.max_radius(self.dist) if self.has_distortion else float("inf")
+
+    # -------------------------------------------------------- back-projection
+    def rays_cam(self, pixels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Unit ray directions in the camera frame for pixels, and which are valid.
+
+        Parameters
+        ----------
+        pixels : (N, 2) float, optional
+            Pixel coordinates (OpenCV convention); every pixel centre, row-major, when omitted.
+
+        Returns
+        -------
+        dirs_cam : (N, 3) float64
+            Unit directions, z > 0 where valid.
+        valid : (N,) bool
+            False where the inverse did not converge or the ray lies beyond the fold-over radius.
+        """
+        pixels = self.pixel_grid() if pixels is None else np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        xy_d = self.normalized_from_pixel(pixels)
+        if self.has_distortion:
+            # Tolerance in normalised units from the pixel tolerance, through the largest focal length.
+            tol = INVERSE_PIXEL_TOLERANCE / max(self.fx, self.fy)
+            xy, valid = undistort(self.distortion, xy_d, self.dist, tol)
+            valid &= np.hypot(xy[:, 0], xy[:, 1]) < self.max_radius()
+        else:
+            xy, valid = xy_d, np.ones(len(xy_d), dtype=bool)
+        valid &= np.all(np.isfinite(pixels), axis=1)
+        xy = np.where(valid[:, None], xy, 0.0)
+        dirs = np.empty((len(xy), 3))
+        dirs[:, :2] = xy
+        dirs[:, 2] = 1.0
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        return dirs, valid
+
+    def pixel_rays(self, pixels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World-frame rays through pixels.
+
+        Parameters
+        ----------
+        pixels : (N, 2) float, optional
+            Pixel coordinates; every pixel centre, row-major (index = v * width + u), when omitted.
+
+        Returns
+        -------
+        origins : (N, 3) float64
+            The camera centre, repeated.
+        directions : (N, 3) float64
+            Unit directions in the world frame.
+        valid : (N,) bool
+            Rays that exist: the inverse converged inside the fold-over radius.
+        """
+        dirs_cam, valid = self.rays_cam(pixels)
+        dirs = dirs_cam @ self.R  # R^T applied to each row
+        origins = np.broadcast_to(self.center, dirs.shape).copy()
+        return origins, dirs, valid
+
+    # ------------------------------------------------------------- projection
+    def project_cam(self, points_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) camera-frame points -> (N, 2) pixels and (N,) in_front (z > 0)."""
+        p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+        in_front = p[:, 2] > 0
+        z = np.where(in_front, p[:, 2], 1.0)
+        xy = p[:, :2] / z[:, None]
+        if self.has_distortion:
+            xy, _ = self.distortion.distort(xy, self.dist)
+        return self.pixel_from_normalized(xy), in_front
+
+    def project(self, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) world points -> (N, 2) pixels and (N,) in_front (z > 0 in the camera frame)."""
+        p = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+        return self.project_cam(p @ self.R.T + self.t)
+
+    def roundtrip_error(self, step: int = 1) -> float:
+        """Largest |project(pixel_rays(p)) - p| in pixels over valid pixels (every ``step``-th row/column),
+        reprojected with OpenCV's own forward model."""
+        u, v = np.meshgrid(np.arange(0, self.width, step, dtype=np.float64),
+                           np.arange(0, self.height, step, dtype=np.float64))
+        pixels = np.stack([u.ravel(), v.ravel()], axis=1)
+        dirs, valid = self.rays_cam(pixels)
+        if not valid.any():
+            return float("nan")
+        back = self.distortion.project_opencv(dirs[valid], self.K, self.dist) if self.has_distortion \
+            else get_model("pinhole").project_opencv(dirs[valid], self.K, self.dist)
+        return float(np.abs(back - pixels[valid]).max())
+
+    def __repr__(self) -> str:
+        return (f"Camera(name={self.name!r}, {self.width}x{self.height}, model={self.model!r}, "
+                f"fx={self.fx:.6g}, fy={self.fy:.6g}, cx={self.cx:.6g}, cy={self.cy:.6g})")

@@ -1,0 +1,81 @@
+"""The result types: per-image ``Hits`` and per-ray ``RayHits``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class RayHits:
+    """Closest hits of arbitrary rays.
+
+    Attributes
+    ----------
+    face_id : (N,) int32
+        Index of the face hit, -1 on a miss.
+    t : (N,) float64
+        Distance along the unit direction to the hit, ``inf`` on a miss.
+    u, v : (N,) float64
+        Barycentric coordinates of the hit, P = (1-u-v) A + u B + v C; 0 on a miss.
+    """
+
+    face_id: np.ndarray
+    t: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+
+    @property
+    def hit(self) -> np.ndarray:
+        return self.face_id >= 0
+
+
+@dataclass
+class Hits:
+    """What one camera sees, per pixel.
+
+    Attributes
+    ----------
+    face_id : (H, W) int32
+        Face seen at each pixel centre, -1 where nothing is hit.
+    depth : (H, W) float32
+        z along the optical axis (camera frame), 0 where nothing is hit.
+    bary : (H, W, 2) float32
+        (u, v) of the hit on its face, P = (1-u-v) A + u B + v C; 0 where nothing is hit.
+    t : (H, W) float64
+        Distance from the camera centre along the ray, ``inf`` where nothing is hit.
+    visible_faces : (F,) int64
+        Sorted unique indices of the faces seen by at least one pixel.
+    pixel_count : (F,) int64
+        Pixels per face of ``visible_faces``.
+    stats : dict
+        Engine path, timings and counts of this cast.
+    """
+
+    face_id: np.ndarray
+    depth: np.ndarray
+    bary: np.ndarray
+    t: np.ndarray
+    visible_faces: np.ndarray
+    pixel_count: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(H, W) bool, True where a face is hit."""
+        return self.face_id >= 0
+
+    @classmethod
+    def from_flat(cls, face_id, t, u, v, dirs_z, height, width, stats=None) -> "Hits":
+        """Assemble per-pixel results from flat row-major arrays (t along unit rays, dirs_z their z)."""
+        face_id = np.ascontiguousarray(face_id, dtype=np.int32).reshape(height, width)
+        hit = face_id >= 0
+        t = np.asarray(t, dtype=np.float64).reshape(height, width)
+        depth = np.where(hit, t * np.asarray(dirs_z).reshape(height, width), 0.0).astype(np.float32)
+        bary = np.zeros((height, width, 2), np.float32)
+        bary[..., 0] = np.where(hit, np.asarray(u).reshape(height, width), 0.0)
+        bary[..., 1] = np.where(hit, np.asarray(v).reshape(height, width), 0.0)
+        faces, counts = np.unique(face_id[hit], return_counts=True)
+        return cls(face_id, depth, bary, np.where(hit, t, np.inf), faces.astype(np.int64),
+                   counts.astype(np.int64), dict(stats or {}))
