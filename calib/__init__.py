@@ -2,6 +2,13 @@
 
 from .camera import Camera
 from .errors import CalibrationError
-from .readers import load_cameras
+
+
+def load_cameras(path, format=None):
+    """Every camera a calibration file holds (see ``calib.readers.load_cameras``)."""
+    from .readers import load_cameras as _load
+
+    return _load(path, format)
+
 
 __all__ = ["Camera", "CalibrationError", "load_cameras"]

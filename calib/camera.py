@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import conventions
+from . import conventions, rays
 from .errors import CalibrationError
 from .models import REGISTRY, get_model
 from .models.inverse import undistort
@@ -224,6 +224,38 @@ class Camera:
         return self.distortion.max_radius(self.dist) if self.has_distortion else float("inf")
 
     # -------------------------------------------------------- back-projection
+    def undistorted_normalized(self, pixels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Undistorted normalised coordinates (x/z, y/z) of the rays through pixels, and which are valid.
+
+        Parameters
+        ----------
+        pixels : (N, 2) float, optional
+            Pixel coordinates (OpenCV convention); every pixel centre, row-major, when omitted.
+
+        Returns
+        -------
+        xy : (N, 2) float64
+            Points on the z = 1 plane; 0 where invalid.
+        valid : (N,) bool
+            False where the inverse did not converge or the ray lies beyond the fold-over radius.
+        """
+        if pixels is None:
+            xy_d = rays.grid_normalized(self.width, self.height, self.fx, self.skew, self.cx, self.fy, self.cy)
+            finite = np.ones(len(xy_d), dtype=bool)
+        else:
+            pixels = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+            xy_d = self.normalized_from_pixel(pixels)
+            finite = np.all(np.isfinite(pixels), axis=1)
+        if not self.has_distortion:
+            if finite.all():
+                return xy_d, finite
+            return np.where(finite[:, None], xy_d, 0.0), finite
+        # Tolerance in normalised units from the pixel tolerance, through the largest focal length.
+        tol = INVERSE_PIXEL_TOLERANCE / max(self.fx, self.fy)
+        xy, valid = undistort(self.distortion, np.where(finite[:, None], xy_d, 0.0), self.dist, tol)
+        valid &= finite & (np.hypot(xy[:, 0], xy[:, 1]) < self.max_radius())
+        return np.where(valid[:, None], xy, 0.0), valid
+
     def rays_cam(self, pixels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Unit ray directions in the camera frame for pixels, and which are valid.
 
@@ -235,26 +267,13 @@ class Camera:
         Returns
         -------
         dirs_cam : (N, 3) float64
-            Unit directions, z > 0 where valid.
+            Unit directions, z > 0.
         valid : (N,) bool
             False where the inverse did not converge or the ray lies beyond the fold-over radius.
         """
-        pixels = self.pixel_grid() if pixels is None else np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-        xy_d = self.normalized_from_pixel(pixels)
-        if self.has_distortion:
-            # Tolerance in normalised units from the pixel tolerance, through the largest focal length.
-            tol = INVERSE_PIXEL_TOLERANCE / max(self.fx, self.fy)
-            xy, valid = undistort(self.distortion, xy_d, self.dist, tol)
-            valid &= np.hypot(xy[:, 0], xy[:, 1]) < self.max_radius()
-        else:
-            xy, valid = xy_d, np.ones(len(xy_d), dtype=bool)
-        valid &= np.all(np.isfinite(pixels), axis=1)
-        xy = np.where(valid[:, None], xy, 0.0)
-        dirs = np.empty((len(xy), 3))
-        dirs[:, :2] = xy
-        dirs[:, 2] = 1.0
-        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-        return dirs, valid
+        xy, valid = self.undistorted_normalized(pixels)
+        dirs_cam, _ = rays.rays_from_normalized(xy, self.R)
+        return dirs_cam, valid
 
     def pixel_rays(self, pixels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """World-frame rays through pixels.
@@ -273,8 +292,8 @@ class Camera:
         valid : (N,) bool
             Rays that exist: the inverse converged inside the fold-over radius.
         """
-        dirs_cam, valid = self.rays_cam(pixels)
-        dirs = dirs_cam @ self.R  # R^T applied to each row
+        xy, valid = self.undistorted_normalized(pixels)
+        _, dirs = rays.rays_from_normalized(xy, self.R)
         origins = np.broadcast_to(self.center, dirs.shape).copy()
         return origins, dirs, valid
 

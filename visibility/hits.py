@@ -65,17 +65,3 @@ class Hits:
     def mask(self) -> np.ndarray:
         """(H, W) bool, True where a face is hit."""
         return self.face_id >= 0
-
-    @classmethod
-    def from_flat(cls, face_id, t, u, v, dirs_z, height, width, stats=None) -> "Hits":
-        """Assemble per-pixel results from flat row-major arrays (t along unit rays, dirs_z their z)."""
-        face_id = np.ascontiguousarray(face_id, dtype=np.int32).reshape(height, width)
-        hit = face_id >= 0
-        t = np.asarray(t, dtype=np.float64).reshape(height, width)
-        depth = np.where(hit, t * np.asarray(dirs_z).reshape(height, width), 0.0).astype(np.float32)
-        bary = np.zeros((height, width, 2), np.float32)
-        bary[..., 0] = np.where(hit, np.asarray(u).reshape(height, width), 0.0)
-        bary[..., 1] = np.where(hit, np.asarray(v).reshape(height, width), 0.0)
-        faces, counts = np.unique(face_id[hit], return_counts=True)
-        return cls(face_id, depth, bary, np.where(hit, t, np.inf), faces.astype(np.int64),
-                   counts.astype(np.int64), dict(stats or {}))

@@ -1,0 +1,123 @@
+"""Loading and validating triangle meshes (trimesh), degenerate faces, camera-relative copies."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+
+class MeshError(ValueError):
+    """Bad mesh input. The message is one line, ``<source>: <problem>``; the CLI exits with status 2."""
+
+    def __init__(self, problem: str, source: str | None = None):
+        self.problem = problem
+        self.source = source
+        super().__init__(f"{source}: {problem}" if source else problem)
+
+
+@dataclass
+class Mesh:
+    """A validated triangle mesh, exactly as loaded (no merging, no reordering of faces).
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64
+        World coordinates, as in the file.
+    faces : (F, 3) int32
+        Vertex indices per face; face ids index this array.
+    degenerate : (F,) bool
+        Zero-area faces (repeated vertex, or collinear in float64): skipped by the engine, never hit.
+    source : str or None
+        Where the mesh came from, for messages.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    degenerate: np.ndarray
+    source: str | None = None
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.faces)
+
+    @property
+    def n_degenerate(self) -> int:
+        return int(self.degenerate.sum())
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) float64, min and max corner of the vertices used by faces."""
+        used = self.vertices[np.unique(self.faces)] if len(self.faces) else self.vertices
+        return np.stack([used.min(axis=0), used.max(axis=0)])
+
+    def relative_to(self, origin) -> np.ndarray:
+        """(V, 3) float64 vertices minus ``origin``, computed in float64 (the camera-relative copy)."""
+        return self.vertices - np.asarray(origin, dtype=np.float64)
+
+    def to_trimesh(self) -> trimesh.Trimesh:
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+
+def _from_arrays(vertices, faces, source) -> Mesh:
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces)
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise MeshError(f"vertices must be (V, 3), got shape {vertices.shape}", source)
+    if faces.size == 0 or len(vertices) == 0:
+        raise MeshError("mesh is empty (no faces)", source)
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise MeshError(f"faces must be triangles (F, 3), got shape {faces.shape}", source)
+    if not np.issubdtype(faces.dtype, np.integer):
+        raise MeshError("face indices must be integers", source)
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise MeshError(f"face indices out of range [0, {len(vertices)}): min {faces.min()}, max {faces.max()}",
+                        source)
+    used = np.unique(faces)
+    if not np.all(np.isfinite(vertices[used])):
+        raise MeshError("vertices have NaN or inf coordinates", source)
+    faces = faces.astype(np.int32)
+    tri = vertices[faces]
+    # Degenerate means exactly zero area in float64 relative to the face's own first vertex:
+    # any face with a non-zero cross product can be hit, and M-T handles thin ones by its own test.
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    degenerate = ~np.any(cross != 0, axis=1)
+    return Mesh(np.ascontiguousarray(vertices), np.ascontiguousarray(faces), degenerate, source)
+
+
+def load_mesh(mesh) -> Mesh:
+    """A Mesh from a ``trimesh.Trimesh``, a ``Mesh``, a ``(vertices, faces)`` pair, or a path trimesh can load.
+
+    A multi-mesh file (a scene) is concatenated, face ids in file order. Raises ``MeshError`` with a one-line
+    message on empty meshes, NaN/inf vertices, out-of-range indices and unreadable files.
+    """
+    if isinstance(mesh, Mesh):
+        return mesh
+    if isinstance(mesh, trimesh.Trimesh):
+        return _from_arrays(mesh.vertices, mesh.faces, None)
+    if isinstance(mesh, tuple) and len(mesh) == 2:
+        return _from_arrays(mesh[0], mesh[1], None)
+    path = Path(mesh)
+    source = str(path)
+    if not path.is_file():
+        raise MeshError("mesh file not found", source)
+    try:
+        loaded = trimesh.load(path, process=False, force=None)
+    except Exception as exc:  # trimesh raises many types; all mean the same to the user
+        raise MeshError(f"cannot read mesh ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})",
+                        source) from None
+    if isinstance(loaded, trimesh.Scene):
+        geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)] if loaded.geometry else []
+        if not geoms:
+            raise MeshError("file holds no triangle mesh", source)
+        vertices, faces, offset = [], [], 0
+        for g in geoms:
+            vertices.append(np.asarray(g.vertices, dtype=np.float64))
+            faces.append(np.asarray(g.faces) + offset)
+            offset += len(g.vertices)
+        return _from_arrays(np.concatenate(vertices), np.concatenate(faces), source)
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise MeshError(f"file holds no triangle mesh (got {type(loaded).__name__})", source)
+    return _from_arrays(loaded.vertices, loaded.faces, source)

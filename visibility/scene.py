@@ -1,0 +1,113 @@
+"""Scene: the mesh made ready once; ``cast(camera)`` for images, ``cast_rays(o, d)`` for arbitrary rays.
+
+``cast`` uses the per-camera tile path (one centre of projection needs no 3D structure); ``cast_rays``
+uses a BVH, built on first use and kept. Both call the same Möller–Trumbore kernel on vertices made
+relative to the ray origin in float64, so the same rays give the same hits on either path.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .accel import tiles
+from .hits import Hits, RayHits
+from .mesh import Mesh, load_mesh
+
+BACKFACE_MODES = ("count", "cull")
+
+
+def _cull(backface: str) -> bool:
+    if backface not in BACKFACE_MODES:
+        raise ValueError(f"backface must be one of {BACKFACE_MODES}, got {backface!r}")
+    return backface == "cull"
+
+
+class Scene:
+    """A triangle mesh ready for visibility queries.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, Mesh, (vertices, faces) or path
+        Anything ``visibility.mesh.load_mesh`` takes; a multi-mesh file is concatenated in file order.
+    backface : {"count", "cull"}
+        Default for queries: back faces are hit ("count": a camera does see the inside of an open surface)
+        or ignored ("cull").
+    """
+
+    def __init__(self, mesh, backface: str = "count"):
+        self.mesh: Mesh = load_mesh(mesh)
+        self.backface = backface
+        _cull(backface)
+        self.face_ok = ~self.mesh.degenerate
+        self._bvh = None
+
+    @property
+    def n_faces(self) -> int:
+        return self.mesh.n_faces
+
+    @property
+    def bvh(self):
+        """The BVH over the faces (binned SAH), built on first use and kept."""
+        if self._bvh is None:
+            from .accel.bvh import BVH
+            self._bvh = BVH(self.mesh.vertices, self.mesh.faces, self.face_ok)
+        return self._bvh
+
+    def cast(self, camera, backface: str | None = None) -> Hits:
+        """What ``camera`` sees at every pixel centre.
+
+        Parameters
+        ----------
+        camera : calib.Camera
+        backface : {"count", "cull"}, optional
+            Overrides the scene's default.
+
+        Returns
+        -------
+        Hits
+            ``face_id`` (H, W) int32, ``depth`` (H, W) float32 z-depth, ``bary`` (H, W, 2) float32,
+            ``visible_faces`` and ``pixel_count``.
+        """
+        cull_back = _cull(backface or self.backface)
+        t0 = time.perf_counter()
+        if camera.has_distortion:
+            xy, valid = camera.undistorted_normalized()
+        else:
+            xy = valid = None  # rays are made on the fly from K, bit for bit as Camera.pixel_rays makes them
+        t1 = time.perf_counter()
+        verts_rel = self.mesh.relative_to(camera.center)
+        face_id, t, depth, bary, stats = tiles.cast_camera(
+            verts_rel, self.mesh.faces, self.face_ok, camera.R, camera.K, camera.width, camera.height,
+            xy, valid, cull_back)
+        visible, counts = tiles.face_pixel_counts(face_id, self.n_faces)
+        t2 = time.perf_counter()
+        stats.update(undistort_s=t1 - t0, cast_s=t2 - t1, degenerate_faces=self.mesh.n_degenerate,
+                     invalid_pixels=0 if valid is None else int((~valid).sum()))
+        h, w = camera.height, camera.width
+        return Hits(face_id.reshape(h, w), depth.reshape(h, w), bary.reshape(h, w, 2), t.reshape(h, w),
+                    visible, counts, stats)
+
+    def cast_rays(self, origins, directions, backface: str | None = None) -> RayHits:
+        """Closest hits of arbitrary rays (BVH path).
+
+        Parameters
+        ----------
+        origins : (N, 3) float
+        directions : (N, 3) float
+            Any non-zero length; normalised here, so ``t`` is a distance.
+        """
+        cull_back = _cull(backface or self.backface)
+        origins = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
+        directions = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
+        if origins.shape != directions.shape:
+            raise ValueError(f"origins {origins.shape} and directions {directions.shape} differ in shape")
+        norm = np.linalg.norm(directions, axis=1)
+        ok = (norm > 0) & np.isfinite(norm) & np.all(np.isfinite(origins), axis=1)
+        # Directions already unit to 1e-12 are used as given: renormalising would only add rounding, and the
+        # rays of Camera.pixel_rays must give the same bits here as in cast().
+        scale = np.where(ok & (np.abs(norm - 1.0) > 1e-12), norm, 1.0)
+        unit = np.where(ok[:, None], directions / scale[:, None], 0.0)
+        face_id, t, u, v = self.bvh.cast(origins, unit, ok, cull_back)
+        return RayHits(face_id, t, u, v)
