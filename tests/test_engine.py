@@ -1,0 +1,290 @@
+"""The engine against its float64 reference, under offsets, at shared edges and vertices, and on bad geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from calib import Camera
+from visibility import Scene
+from visibility.accel import tiles
+from visibility.kernels import mt
+from visibility.kernels.reference import closest_hits, mt_all_pairs
+from visibility.mesh import load_mesh
+
+#: Two faces "tie" for a ray when they are hit within this relative distance of each other: they share
+#: the hit point (an edge or a vertex), and which one is reported depends on the tie rule only.
+TIE_REL = 1e-9
+
+CLOSED_MESHES = ["cow.obj", "fandisk.obj", "homer.obj", "nefertiti.obj", "rocker-arm.obj"]
+GEO_OFFSET = np.array([5e5, 5e6, 100.0])
+MIN_INCIDENCE_COS = 0.01
+
+
+def unit_mesh(path, size=1.0):
+    m = load_mesh(path)
+    lo, hi = m.bounds
+    return (m.vertices - (lo + hi) / 2) * (size / (hi - lo).max()), m.faces
+
+
+def pinhole(width, height, f_factor=1.2):
+    f = f_factor * width
+    return Camera([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1]], width=width, height=height)
+
+
+def toy_scene():
+    sphere = trimesh.creation.icosphere(3)
+    box = trimesh.creation.box(extents=(0.5, 0.5, 0.5))
+    box.apply_translation((0.3, 0.2, -0.9))
+    m = trimesh.util.concatenate([sphere, box])
+    return np.asarray(m.vertices), np.asarray(m.faces)
+
+
+def assert_matches_reference(scene, camera, backface="count"):
+    """Engine vs brute force on every pixel: >= 99.99% same face id; every difference a tie or an edge ray."""
+    hits = scene.cast(camera, backface=backface)
+    origins, dirs, valid = camera.pixel_rays()
+    v, f = scene.mesh.vertices, scene.mesh.faces
+    ref = closest_hits(origins[valid], dirs[valid], v, f, cull_back=(backface == "cull"))
+    ours = hits.face_id.ravel()[valid]
+    same = ours == ref.face_id
+    assert same.mean() >= 0.9999, f"face-id agreement {same.mean():.6f}"
+    both = same & (ours >= 0)
+    np.testing.assert_allclose(hits.t.ravel()[valid][both], ref.t[both], rtol=1e-12)
+    for k in np.nonzero(~same)[0]:
+        fo, fr = ours[k], ref.face_id[k]
+        o, d = origins[valid][k:k + 1], dirs[valid][k:k + 1]
+        if fo >= 0 and fr >= 0:
+            assert abs(hits.t.ravel()[valid][k] - ref.t[k]) <= TIE_REL * ref.t[k]
+        else:
+            # one side missed: the ray must run within the watertight band of the face the other reported
+            face = fo if fo >= 0 else fr
+            _, u, w = _plain_barycentrics(o, d, v[f[face]])
+            assert min(u, w, 1 - u - w) <= 10 * mt.EDGE_BAND
+    assert np.all(hits.face_id.ravel()[~valid] == -1)
+    return hits
+
+
+def _plain_barycentrics(o, d, tri):
+    A, B, C = tri - o[0]
+    D = d[0]
+    E1, E2 = B - A, C - A
+    P = np.cross(D, E2)
+    det = E1 @ P
+    u = (-A) @ P / det
+    Q = np.cross(-A, E1)
+    return (E2 @ Q) / det, u, (D @ Q) / det
+
+
+# ----------------------------------------------------------------------------- reference agreement
+def test_toy_scene_matches_reference():
+    v, f = toy_scene()
+    cam = pinhole(160, 120).look_at((0.4, -3.5, 0.6), (0, 0, -0.2))
+    hits = assert_matches_reference(Scene((v, f)), cam)
+    assert 0.2 < hits.mask.mean() < 0.8
+
+
+@pytest.mark.parametrize("name", ["suzanne.obj", "cow.obj", "teapot.obj"])
+@pytest.mark.parametrize("backface", ["count", "cull"])
+def test_real_meshes_match_reference(mesh_dir, name, backface):
+    v, f = unit_mesh(mesh_dir / name)
+    cam = pinhole(64, 48).look_at((0.5, -1.6, 0.4), (0, 0, 0))
+    assert_matches_reference(Scene((v, f)), cam, backface)
+
+
+def test_distorted_camera_matches_reference(mesh_dir):
+    v, f = unit_mesh(mesh_dir / "cow.obj")
+    # OpenCV's own sample calibration (../shared/data/calib/opencv_sample_out_camera_data.yml), scaled by 0.15
+    s = 0.15
+    K = [[657.46697810243404 * s, 0, 319.5 * s], [0, 657.46697810243404 * s, 239.5 * s], [0, 0, 1]]
+    dist = [-0.41802327018241026, 0.50715243805833121, 0, 0, -0.57843596847939704]
+    cam = Camera(K, dist, "opencv", 96, 72).look_at((0.3, -1.3, 0.3), (0, 0, 0))
+    hits = assert_matches_reference(Scene((v, f)), cam)
+    assert hits.stats["path"] == "tiles/distorted"
+
+
+def test_hits_fields_are_consistent():
+    v, f = toy_scene()
+    cam = pinhole(80, 60).look_at((0.4, -3.5, 0.6), (0, 0, -0.2))
+    hits = Scene((v, f)).cast(cam)
+    assert hits.face_id.dtype == np.int32 and hits.face_id.shape == (60, 80)
+    assert hits.depth.dtype == np.float32 and hits.bary.dtype == np.float32 and hits.bary.shape == (60, 80, 2)
+    miss = ~hits.mask
+    assert np.all(hits.depth[miss] == 0) and np.all(hits.bary[miss] == 0) and np.all(np.isinf(hits.t[miss]))
+    # the hit point rebuilt from (u, v) on its face projects back to the pixel, at the reported z-depth
+    jj, ii = np.nonzero(hits.mask)
+    fid = hits.face_id[jj, ii]
+    tri = v[f[fid]]
+    u, w = hits.bary[jj, ii, 0].astype(float), hits.bary[jj, ii, 1].astype(float)
+    P = (1 - u - w)[:, None] * tri[:, 0] + u[:, None] * tri[:, 1] + w[:, None] * tri[:, 2]
+    px, front = cam.project(P)
+    assert front.all()
+    assert np.abs(px - np.stack([ii, jj], 1)).max() < 1e-3
+    z = (P @ cam.R.T + cam.t)[:, 2]
+    np.testing.assert_allclose(hits.depth[jj, ii], z, rtol=1e-5)
+    counts = np.bincount(fid, minlength=len(f))
+    np.testing.assert_array_equal(hits.visible_faces, np.nonzero(counts)[0])
+    np.testing.assert_array_equal(hits.pixel_count, counts[counts > 0])
+
+
+# ------------------------------------------------------------------------------------- offsets
+def test_georeferenced_offset_gives_same_face_ids(mesh_dir):
+    v, f = unit_mesh(mesh_dir / "stanford-bunny.obj", size=50.0)
+    cam = pinhole(320, 240).look_at((20.0, -80.0, 15.0), (0, 0, 0))
+    near = Scene((v, f)).cast(cam)
+    far_cam = cam.look_at(np.array([20.0, -80.0, 15.0]) + GEO_OFFSET, GEO_OFFSET)
+    far = Scene((v + GEO_OFFSET, f)).cast(far_cam)
+    assert near.mask.mean() > 0.2
+    same = near.face_id == far.face_id
+    assert same.mean() >= 0.9999, f"{same.mean():.6f}"
+    both = near.mask & far.mask
+    np.testing.assert_allclose(near.depth[both], far.depth[both], rtol=1e-6)
+
+
+# ---------------------------------------------------------------------------------- watertight
+def edge_and_vertex_targets(v, f, origin, points_per_edge, rng):
+    """Points on shared edges and at vertices where a ray from ``origin`` crosses the surface: every face
+    incident to the point faces the origin (the ray passes from one side of all of them to the other), at
+    more than ``MIN_INCIDENCE_COS`` from grazing (so a target rounded by 1e-9 moves the hit by < 1e-7)."""
+    tri = v[f]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    to_origin = origin - tri[:, 0]
+    cos = np.einsum("ij,ij->i", n, to_origin) / (np.linalg.norm(n, axis=1) * np.linalg.norm(to_origin, axis=1))
+    front = cos > MIN_INCIDENCE_COS
+    # undirected edges and their two faces (closed manifold meshes: exactly two)
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    face_of = np.tile(np.arange(len(f)), 3)
+    order = np.lexsort((e[:, 1], e[:, 0]))
+    e, face_of = e[order], face_of[order]
+    first = np.nonzero(np.all(e[:-1] == e[1:], axis=1))[0]
+    edges = e[first]
+    both_front = front[face_of[first]] & front[face_of[first + 1]]
+    edges = edges[both_front]
+    s = rng.uniform(0.02, 0.98, size=(len(edges), points_per_edge))
+    a, b = v[edges[:, 0]], v[edges[:, 1]]
+    pts = (a[:, None, :] * (1 - s[..., None]) + b[:, None, :] * s[..., None]).reshape(-1, 3)
+    # vertices whose every incident face faces the origin
+    all_front = np.ones(len(v), bool)
+    np.logical_and.at(all_front, f.ravel(), np.repeat(front, 3))
+    used = np.zeros(len(v), bool)
+    used[f.ravel()] = True
+    return np.concatenate([pts, v[all_front & used]])
+
+
+@pytest.mark.parametrize("offset", [np.zeros(3), GEO_OFFSET], ids=["origin", "georeferenced"])
+def test_watertight_at_shared_edges_and_vertices(mesh_dir, offset):
+    rng = np.random.default_rng(7)
+    total = 0
+    for name in CLOSED_MESHES:
+        v, f = unit_mesh(mesh_dir / name)
+        v = v + offset
+        scene = Scene((v, f))
+        for view in range(3):
+            direction = rng.normal(size=3)
+            direction /= np.linalg.norm(direction)
+            centre = offset + 2.5 * direction
+            targets = edge_and_vertex_targets(v, f, centre, 4, rng)
+            # (1) one centre of projection: the tile path, rays through the targets
+            cam = pinhole(64, 64).look_at(centre, offset)
+            p_cam = (targets - cam.center) @ cam.R.T
+            xy = p_cam[:, :2] / p_cam[:, 2:3]
+            n = len(xy)
+            face_id, t, _, _, _ = tiles.cast_camera(scene.mesh.relative_to(cam.center), scene.mesh.faces,
+                                                    scene.face_ok, cam.R, cam.K, n, 1, xy, np.ones(n, bool))
+            dist = np.linalg.norm(targets - cam.center, axis=1)
+            # targets are rounded to their coordinates' float64 grid (1e-9 at 5e6), and a grazing ray turns
+            # that sideways error into up to ~1e-7 of depth: the hit may lie that far beyond the target
+            slack = 1e-6 * dist
+            assert np.all(face_id >= 0), f"{name}: {np.sum(face_id < 0)} of {n} edge/vertex rays leak (tiles)"
+            assert np.all(t <= dist + slack), f"{name}: hit beyond the crossing point"
+            # (2) arbitrary origins: the BVH path, each ray from its own point outside
+            o = targets + (centre - targets) * rng.uniform(0.5, 1.0, size=(n, 1))
+            hits = scene.cast_rays(o, targets - o)
+            dist_o = np.linalg.norm(targets - o, axis=1)
+            assert np.all(hits.face_id >= 0), f"{name}: {np.sum(hits.face_id < 0)} of {n} rays leak (bvh)"
+            assert np.all(hits.t <= dist_o + slack)
+            # most rays are not occluded before the crossing: their hit is at the crossing itself
+            at_target = np.abs(t - dist) <= slack
+            assert at_target.mean() > 0.5
+            total += n
+    assert total >= 1_000_000, total
+
+
+def test_no_two_faces_report_different_depths_at_an_edge(mesh_dir):
+    """A ray through a shared edge point hits both incident faces at the same depth (within TIE_REL)."""
+    rng = np.random.default_rng(3)
+    v, f = unit_mesh(mesh_dir / "cow.obj")
+    v = v + GEO_OFFSET
+    centre = GEO_OFFSET + np.array([0.4, -2.2, 0.7])
+    targets = edge_and_vertex_targets(v, f, centre, 1, rng)[:3000]
+    d = targets - centre
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    t_all, _, _ = mt_all_pairs(np.broadcast_to(centre, d.shape).copy(), d, v[f])
+    dist = np.linalg.norm(targets - centre, axis=1)
+    near = np.abs(t_all - dist[:, None]) <= 1e-6 * dist[:, None]
+    depths = np.where(near, t_all, np.nan)
+    spread = np.nanmax(depths, axis=1) - np.nanmin(depths, axis=1)
+    ok = np.isfinite(spread)
+    assert np.all(spread[ok] <= TIE_REL * dist[ok])
+
+
+# ------------------------------------------------------------------------ back faces and bad geometry
+def test_backface_modes_on_open_and_closed_surfaces():
+    sphere = trimesh.creation.icosphere(3)
+    v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    outside = pinhole(64, 48).look_at((0, -4, 0), (0, 0, 0))
+    s = Scene((v, f))
+    a, b = s.cast(outside, "count"), s.cast(outside, "cull")
+    np.testing.assert_array_equal(a.face_id, b.face_id)  # from outside the nearest faces are front faces
+    inside = pinhole(64, 48, 0.4).look_at((0, 0, 0), (0, 1, 0))
+    seen = s.cast(inside, "count")
+    assert seen.mask.all(), "a camera inside a closed mesh sees its inside everywhere"
+    np.testing.assert_allclose(seen.t[seen.mask], 1.0, atol=0.02)
+    assert not s.cast(inside, "cull").mask.any()
+
+
+def test_mesh_behind_or_outside_camera_gives_empty_result():
+    v, f = toy_scene()
+    cam = pinhole(64, 48).look_at((0, -4, 0), (0, -8, 0))  # looking away
+    hits = Scene((v, f)).cast(cam)
+    assert not hits.mask.any() and hits.visible_faces.size == 0 and hits.pixel_count.size == 0
+    cam = pinhole(64, 48).look_at((0, -4, 0), (0, -4, 5))  # looking up, mesh outside the image
+    assert not Scene((v, f)).cast(cam).mask.any()
+
+
+def test_faces_crossing_the_camera_plane():
+    """A vertex behind the camera: the part in front is still seen exactly (reference agreement)."""
+    rng = np.random.default_rng(1)
+    v = rng.uniform(-1, 1, size=(60, 3))
+    v[:, 1] *= 3.0
+    f = rng.integers(0, 60, size=(40, 3))
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    cam = pinhole(64, 48, 0.5).look_at((0, 0, 0), (0, 1, 0))
+    s = Scene((v, f))
+    hits = assert_matches_reference(s, cam)
+    assert hits.mask.any()
+
+
+def test_degenerate_faces_are_skipped_and_counted():
+    v, f = toy_scene()
+    extra_v = np.array([[0, -1.5, 0], [0, -1.5, 0], [0.2, -1.5, 0.2], [0.1, -1.5, 0.1]], float)
+    v2 = np.concatenate([v, extra_v])
+    n = len(v)
+    f2 = np.concatenate([f, [[n, n + 1, n + 2], [n, n + 2, n + 3], [n, n, n]]])  # repeated, collinear, point
+    s = Scene((v2, f2))
+    assert s.mesh.n_degenerate == 3
+    cam = pinhole(64, 48).look_at((0.4, -3.5, 0.6), (0, 0, -0.2))
+    hits = s.cast(cam)
+    assert hits.stats["degenerate_faces"] == 3
+    assert not np.isin(hits.visible_faces, [len(f), len(f) + 1, len(f) + 2]).any()
+    np.testing.assert_array_equal(hits.face_id, Scene((v, f)).cast(cam).face_id)
+
+
+def test_invalid_rays_never_hit():
+    v, f = toy_scene()
+    scene = Scene((v, f))
+    o = np.array([[0, -4.0, 0], [0, -4.0, 0], [np.nan, 0, 0]])
+    d = np.array([[0, 1.0, 0], [0, 0, 0], [0, 1.0, 0]])
+    hits = scene.cast_rays(o, d)
+    assert hits.face_id[0] >= 0 and hits.face_id[1] == -1 and hits.face_id[2] == -1
