@@ -101,7 +101,8 @@ class Camera:
         self.dist = dist
 
         for label, value in (("width", width), ("height", height)):
-            if value is None or not np.isfinite(value) or int(value) != value or value <= 0:
+            if (isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating))
+                    or not np.isfinite(value) or int(value) != value or value <= 0):
                 raise CalibrationError(f"image {label} must be a positive integer, got {value!r}", source)
         self.width = int(width)
         self.height = int(height)
@@ -165,6 +166,8 @@ class Camera:
         c2w = np.asarray(c2w, dtype=np.float64)
         if c2w.shape not in ((4, 4), (3, 4)) or not np.all(np.isfinite(c2w)):
             raise CalibrationError("camera-to-world transform must be a finite 3x4 or 4x4 matrix", source)
+        if c2w.shape == (4, 4) and np.abs(c2w[3] - [0, 0, 0, 1]).max() > ROTATION_TOLERANCE:
+            raise CalibrationError(f"camera-to-world bottom row must be [0, 0, 0, 1], got {c2w[3].tolist()}", source)
         R_gl = nearest_rotation(c2w[:3, :3], source)
         c2w = c2w.copy()
         c2w[:3, :3] = R_gl

@@ -241,14 +241,23 @@ def _write(p, f, t, u, v, cz, out_f, out_t, out_depth, out_bary):
     out_bary[p, 1] = np.float32(v)
 
 
+@njit(cache=True, inline="always")
+def _write_miss(p, out_f, out_t, out_depth, out_bary):
+    out_f[p] = -1
+    out_t[p] = np.inf
+    out_depth[p] = 0.0
+    out_bary[p, 0] = 0.0
+    out_bary[p, 1] = 0.0
+
+
 @njit(cache=True, parallel=True)
 def cast_pinhole_tiles(verts, faces, box, zmin, edges, cell_start, cell_faces, nx, ny, width, height,
                        fx, skew, cx, fy, cy, R, cull_back, out_f, out_t, out_depth, out_bary):
     """Pinhole cameras: cells are TILE x TILE pixel tiles; each face visits the pixels inside its box.
 
     ``verts`` are world-axis vertices relative to the camera centre. Pixel rays are made on the fly by
-    ``calib.rays`` (the same bits as ``Camera.pixel_rays``). Writes the closest hits into ``out_*``
-    (flat, row-major); untouched pixels keep the caller's miss values.
+    ``calib.rays`` (the same bits as ``Camera.pixel_rays``). Writes every pixel of ``out_*`` (flat,
+    row-major): the closest hit, or the miss values (-1, inf, 0, 0).
     """
     max_list = 0
     for c in range(cell_start.shape[0] - 1):
@@ -267,10 +276,13 @@ def cast_pinhole_tiles(verts, faces, box, zmin, edges, cell_start, cell_faces, n
             c = row * nx + col
             s0 = cell_start[c]
             s1 = cell_start[c + 1]
-            if s0 == s1:
-                continue
             tx = col * TILE
             tw = min(TILE, width - tx)
+            if s0 == s1:
+                for j in range(th):
+                    for i in range(tw):
+                        _write_miss((ty + j) * width + tx + i, out_f, out_t, out_depth, out_bary)
+                continue
             for j in range(th):
                 for i in range(tw):
                     q = j * TILE + i
@@ -323,9 +335,11 @@ def cast_pinhole_tiles(verts, faces, box, zmin, edges, cell_start, cell_faces, n
             for j in range(th):
                 for i in range(tw):
                     q = j * TILE + i
+                    p = (ty + j) * width + tx + i
                     if bf[q] >= 0:
-                        _write((ty + j) * width + tx + i, bf[q], bt[q], bu[q], bv[q], rd[q, 3],
-                               out_f, out_t, out_depth, out_bary)
+                        _write(p, bf[q], bt[q], bu[q], bv[q], rd[q, 3], out_f, out_t, out_depth, out_bary)
+                    else:
+                        _write_miss(p, out_f, out_t, out_depth, out_bary)
 
 
 @njit(cache=True)
@@ -459,10 +473,12 @@ def cast_camera(verts_rel, faces, face_ok, R, K, width, height, xy=None, valid=N
     face_id (N,) int32, t (N,) float64, depth_z (N,) float32, bary (N, 2) float32, stats dict
     """
     n = width * height
-    out_f = np.full(n, -1, np.int32)
-    out_t = np.full(n, np.inf)
-    out_depth = np.zeros(n, np.float32)
-    out_bary = np.zeros((n, 2), np.float32)
+    if xy is None:  # the pinhole kernel writes every pixel
+        out_f, out_t = np.empty(n, np.int32), np.empty(n)
+        out_depth, out_bary = np.empty(n, np.float32), np.empty((n, 2), np.float32)
+    else:
+        out_f, out_t = np.full(n, -1, np.int32), np.full(n, np.inf)
+        out_depth, out_bary = np.zeros(n, np.float32), np.zeros((n, 2), np.float32)
     R = np.ascontiguousarray(R, dtype=np.float64)
     points_cam = verts_rel @ R.T
     scale = float(np.abs(points_cam).max()) if len(points_cam) else 1.0
