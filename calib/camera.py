@@ -302,17 +302,22 @@ class Camera:
 
     # ------------------------------------------------------------- projection
     def project_cam(self, points_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 3) camera-frame points -> (N, 2) pixels and (N,) in_front (z > 0)."""
+        """(N, 3) camera-frame points -> (N, 2) pixels and (N,) valid.
+
+        ``valid``: in front (z > 0) and inside the fold-over radius, where the distortion is one-to-one.
+        A point beyond the fold lands on a pixel that belongs to another ray, so it is not valid there.
+        """
         p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
-        in_front = p[:, 2] > 0
-        z = np.where(in_front, p[:, 2], 1.0)
+        valid = p[:, 2] > 0
+        z = np.where(valid, p[:, 2], 1.0)
         xy = p[:, :2] / z[:, None]
         if self.has_distortion:
+            valid &= np.hypot(xy[:, 0], xy[:, 1]) < self.max_radius()
             xy, _ = self.distortion.distort(xy, self.dist)
-        return self.pixel_from_normalized(xy), in_front
+        return self.pixel_from_normalized(xy), valid
 
     def project(self, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 3) world points -> (N, 2) pixels and (N,) in_front (z > 0 in the camera frame)."""
+        """(N, 3) world points -> (N, 2) pixels and (N,) valid (in front, inside the fold-over radius)."""
         p = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
         return self.project_cam(p @ self.R.T + self.t)
 

@@ -23,9 +23,18 @@ def max_radius(params: np.ndarray) -> float:
 
 
 def project_opencv(points_cam: np.ndarray, K: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """``cv2.projectPoints`` with no distortion; the skew ``K[0, 1]``, which OpenCV ignores, is added after."""
     pts = np.ascontiguousarray(points_cam, dtype=np.float64).reshape(-1, 1, 3)
-    img, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), np.asarray(K, np.float64), None)
-    return img.reshape(-1, 2)
+    if len(pts) == 0:
+        return np.zeros((0, 2))
+    K = np.asarray(K, np.float64)
+    K0 = K.copy()
+    K0[0, 1] = 0.0
+    img, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), K0, None)
+    img = img.reshape(-1, 2)
+    if K[0, 1] != 0.0:
+        img[:, 0] += K[0, 1] * (img[:, 1] - K[1, 2]) / K[1, 1]
+    return img
 
 
 MODEL = DistortionModel(
