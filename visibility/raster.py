@@ -1,0 +1,687 @@
+"""Rasterization with pyrender: per-pixel face id and z-depth, the independent check of the ray caster.
+
+``rasterize(camera, mesh)`` draws the mesh with ``pyrender.OffscreenRenderer`` and returns what each pixel
+centre sees, in the same form as ``Scene.cast``: ``face_id`` (H, W) int32, -1 where empty, and ``depth``
+(H, W) float32 z-depth, 0 where empty.
+
+How the picture is made, stated once
+------------------------------------
+- **Face ids.** Every face gets its own three vertices (nothing shared) coloured with ``id + 1`` in 24
+  bits (R low byte, G, B high byte; 0 is the background), drawn with pyrender's ``FLAT`` shader (no
+  lighting, no gamma; the base colour factor is white). Colours are read back as bytes and decoded
+  exactly. Meshes with more than ``IDS_PER_PASS`` faces take more passes, each colouring its own range of
+  faces and drawing the others with code 0 so that they still occlude.
+- **Single sample.** pyrender's offscreen renderer draws into a 4x multisampled framebuffer and resolves
+  it with a blit, which blends the colours of neighbouring faces along every edge and so corrupts ids.
+  The renderer here (``_SingleSampleRenderer``, a subclass of pyrender's) allocates a single-sample
+  framebuffer instead and reads colour and raw window depth from it; every decoded code is checked to be
+  a face of the mesh.
+- **Intrinsics and axes.** The projection matrix is built from the camera's own K, skew included.
+  OpenGL puts pixel centres at +0.5 (``calib.conventions.CORNER_TO_CENTER``), OpenCV at 0, so the
+  principal point is shifted by +0.5 in both axes; OpenCV to OpenGL camera axes flip y and z
+  (``calib.conventions.OPENGL_FROM_OPENCV``).
+- **Camera-relative geometry.** Vertices are moved into the camera frame in float64 (minus the camera
+  centre first, then rotated) and only then rounded to float32 for the GPU, with an identity view matrix,
+  so georeferenced coordinates cost the rasterizer nothing.
+- **Depth range.** ``znear`` and ``zfar`` are the smallest and largest vertex z of the mesh in this camera,
+  widened by ``NEAR_FAR_MARGIN``. The depth buffer holds 24 bits of window depth ``w``; one step of it is
+  ``depth_step(z) = 2^-24 (zfar - znear) z^2 / (znear zfar)`` in depth units, largest at ``zfar``:
+  that is ``Raster.depth_bound``. Depth is converted from ``w`` in float64,
+  ``z = znear zfar / (zfar - w (zfar - znear))``.
+- **Distorted cameras.** The ideal pinhole image is rendered on an oversized canvas (``canvas_K``: the
+  camera's fx, skew and fy times ``scale``, principal point moved so that every pixel's ray that can
+  reach the mesh lands inside; when every vertex is in front, rays outside the box of the projected
+  vertices cannot, and are left off the canvas) in tiles of at most ``TILE`` pixels, and resampled into the distorted image through the rays of
+  ``camera.undistorted_normalized()`` — exactly the engine's rays. Face ids are taken nearest neighbour
+  with ``cv2.remap``. Depth is interpolated in ``w``, which is affine in window coordinates over a planar
+  face, from the 2x2 canvas pixels around the ray when all four (bilinear) or three (the plane through
+  them) show the pixel's face, which is exact up to the depth buffer's own precision; otherwise the nearest
+  sample's depth is used and ``depth_exact`` is False there. ``scale`` is chosen so that a canvas pixel is
+  no larger than an image pixel anywhere on it (at most ``MAX_CANVAS_SCALE``), so the nearest sample
+  lies within 0.71 image pixels of the ray; ``Raster.stats`` holds the canvas size and scale.
+- **Limits.** Rays more than ``MAX_RAY_ANGLE_DEG`` off the optical axis cannot be drawn by one pinhole
+  view; those pixels, and pixels whose ray does not exist (``valid`` False), have ``rendered`` False.
+  Geometry closer than ``znear`` is clipped by OpenGL; ``znear`` is above every vertex unless the mesh
+  reaches behind the camera plane, in which case it is ``NEAR_FLOOR_REL * zfar``.
+
+Headless platforms
+------------------
+``PYOPENGL_PLATFORM`` is read by PyOpenGL when it is first imported. When the user has not set it, the
+platforms of ``PLATFORMS`` (EGL, then OSMesa) are each tried in a subprocess and the first that can make
+an offscreen renderer is set before pyrender is imported.
+
+Renderers are reused and released (``release_renderers()``, also at exit). With EGL one context serves
+every size: it keeps a framebuffer per size (``MAX_CACHED_FRAMEBUFFERS``, least recently used deleted
+first). One context, not one per size, because pyrender's EGL platform calls ``eglTerminate`` when a
+renderer is deleted, and the display it terminates is shared by every EGL context of the process, so
+deleting one renderer breaks all the others; the renderers made here destroy only their own context. A
+platform without framebuffers (OSMesa draws into a buffer of fixed size) gets one renderer per size
+(``MAX_CACHED_RENDERERS``). Rendering is not thread-safe; a module lock serialises it.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from calib import conventions
+
+from .mesh import load_mesh
+
+#: Environment variable through which PyOpenGL picks its platform.
+PLATFORM_ENV = "PYOPENGL_PLATFORM"
+#: Headless platforms, in order of preference: EGL (Mesa's llvmpipe needs no GPU), then OSMesa.
+PLATFORMS = ("egl", "osmesa")
+#: Seconds a platform probe may take before it counts as not working.
+PROBE_TIMEOUT_S = 120
+
+#: Bits of the depth buffer (pyrender's framebuffer, and the one here, use GL_DEPTH_COMPONENT24).
+DEPTH_BITS = 24
+#: Face ids per colour pass: 24-bit codes, 0 reserved for "background or a face of another pass".
+IDS_PER_PASS = 2 ** 24 - 1
+#: Relative widening of [zmin, zmax]: float32 clip-space rounding (~1e-7 relative) must not clip the
+#: nearest or farthest vertex; 1e-3 costs 0.2 % of the depth precision.
+NEAR_FAR_MARGIN = 1e-3
+#: znear as a share of zfar when the mesh reaches behind the camera plane (z <= 0).
+NEAR_FLOOR_REL = 1e-3
+#: Rays further off axis than this are not drawn (the pinhole canvas grows as tan of the angle).
+MAX_RAY_ANGLE_DEG = 80.0
+#: Largest canvas side per render; larger canvases are drawn in tiles of this size.
+TILE = 2048
+#: Empty canvas pixels around the rays, so every 2x2 interpolation neighbourhood lies on the canvas.
+CANVAS_PAD = 2
+#: Relative widening of the box of projected vertices outside which rays are not drawn (rounding only).
+BOUNDS_PAD_REL = 1e-9
+#: Upper bound of the canvas scale (canvas pixels per image pixel where the lens compresses the most).
+MAX_CANVAS_SCALE = 2.0
+#: Canvases are scaled down to at most this many pixels (memory: 8 bytes per canvas pixel) and this many
+#: pixels a side (``cv2.remap`` takes images below 32767 pixels a side).
+MAX_CANVAS_PIXELS = 2 ** 25
+MAX_CANVAS_SIDE = 16384
+#: Framebuffers (one per size) kept by the renderer of a platform with framebuffers (EGL).
+MAX_CACHED_FRAMEBUFFERS = 4
+#: Renderers kept, keyed by size, for a platform that draws into a buffer of fixed size (OSMesa).
+MAX_CACHED_RENDERERS = 4
+
+BACKFACE_MODES = ("count", "cull")
+
+
+class RasterUnavailable(RuntimeError):
+    """No headless OpenGL platform works here. The message is one line; the CLI exits with status 2."""
+
+
+@dataclass
+class Raster:
+    """What one camera sees per pixel centre, by rasterization.
+
+    Attributes
+    ----------
+    face_id : (H, W) int32
+        Face drawn at each pixel centre, -1 where nothing is drawn.
+    depth : (H, W) float32
+        z along the optical axis (camera frame), 0 where nothing is drawn.
+    depth_f64 : (H, W) float64
+        The same before rounding to float32 (for comparisons finer than float32's own resolution).
+    znear, zfar : float
+        The depth range of the render (the mesh's vertex depth range in this camera, widened).
+    depth_bound : float
+        One step of the 24-bit depth buffer at ``zfar``, in depth units (``depth_step(zfar)``).
+    rendered : (H, W) bool
+        Pixels whose ray exists and was drawn (see ``MAX_RAY_ANGLE_DEG``).
+    depth_exact : (H, W) bool
+        Depth interpolated on the pixel's own face (exact up to the depth step); False where the nearest
+        canvas sample's depth was used (distorted cameras, next to edges) or nothing is drawn.
+    canvas_K : (3, 3) float64
+        Intrinsics of the ideal pinhole canvas (OpenCV convention); the camera's K for pinhole cameras.
+    canvas_size : (int, int)
+        Canvas width and height in pixels.
+    stats : dict
+        Platform, timings, tiles, passes, canvas scale.
+    """
+
+    face_id: np.ndarray
+    depth: np.ndarray
+    depth_f64: np.ndarray
+    znear: float
+    zfar: float
+    depth_bound: float
+    rendered: np.ndarray
+    depth_exact: np.ndarray
+    canvas_K: np.ndarray
+    canvas_size: tuple[int, int]
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(H, W) bool, True where a face is drawn."""
+        return self.face_id >= 0
+
+    def depth_step(self, z) -> np.ndarray:
+        """One step of the depth buffer at depth ``z``, in depth units."""
+        return depth_step(z, self.znear, self.zfar)
+
+
+def depth_step(z, znear: float, zfar: float):
+    """One step of a ``DEPTH_BITS`` depth buffer at depth ``z`` for the range [znear, zfar], depth units.
+
+    From ``w = zfar (z - znear) / (z (zfar - znear))``: ``dz/dw = (zfar - znear) z^2 / (znear zfar)``.
+    """
+    z = np.asarray(z, dtype=np.float64)
+    return 2.0 ** -DEPTH_BITS * (zfar - znear) * z * z / (znear * zfar)
+
+
+# ---------------------------------------------------------------------------------------------- platform
+_PROBE = "import pyrender; r = pyrender.OffscreenRenderer(8, 8); r.delete()"
+_LOCK = threading.RLock()
+_GL = None
+_RENDERERS: "OrderedDict[tuple[int, int], object]" = OrderedDict()
+_SHARED = None
+
+
+def _probe(platform: str) -> str | None:
+    """None when ``platform`` can make an offscreen renderer in a fresh interpreter, else why not."""
+    env = dict(os.environ, **{PLATFORM_ENV: platform})
+    try:
+        proc = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True,
+                              timeout=PROBE_TIMEOUT_S)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return type(exc).__name__
+    if proc.returncode == 0:
+        return None
+    lines = [ln.strip() for ln in proc.stderr.splitlines() if ln.strip()]
+    return lines[-1] if lines else f"exit status {proc.returncode}"
+
+
+def gl_platform() -> str:
+    """The PyOpenGL platform in use: the user's ``PYOPENGL_PLATFORM``, else the first of ``PLATFORMS``
+    that works here, which is then set. Raises ``RasterUnavailable`` (one line) when none works."""
+    chosen = os.environ.get(PLATFORM_ENV)
+    if chosen:
+        return chosen
+    if "OpenGL.platform" in sys.modules:  # PyOpenGL has already loaded its (default, GLX) platform
+        raise RasterUnavailable(
+            f"PyOpenGL was imported before {PLATFORM_ENV} was set; set {PLATFORM_ENV}=egl (or osmesa) "
+            f"before anything imports OpenGL")
+    why = []
+    for platform in PLATFORMS:
+        err = _probe(platform)
+        if err is None:
+            os.environ[PLATFORM_ENV] = platform
+            return platform
+        why.append(f"{platform}: {err}")
+    raise RasterUnavailable("no headless OpenGL for the rasterizer (" + "; ".join(why) + "); install Mesa's "
+                            "EGL (libegl1 libgl1 libgl1-mesa-dri) or OSMesa (libosmesa6, PyOpenGL>=3.1.5)")
+
+
+def _gl():
+    """pyrender, OpenGL and the classes built on them, imported once the platform is chosen."""
+    global _GL
+    if _GL is not None:
+        return _GL
+    platform = gl_platform()
+    try:
+        import pyrender
+        from OpenGL import GL
+        from pyrender.renderer import Renderer
+    except Exception as exc:  # PyOpenGL raises many types when its platform library is missing
+        raise RasterUnavailable(f"cannot load pyrender/OpenGL with {PLATFORM_ENV}={platform}: "
+                                f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+
+    class _SingleSampleRenderer(Renderer):
+        """pyrender's renderer with one single-sample offscreen framebuffer, read back raw: RGBA bytes
+        and window depth in [0, 1], rows top first. (pyrender 0.1.45 has no option for this.)"""
+
+        def __init__(self, width, height):
+            super().__init__(width, height)
+            self._framebuffers = OrderedDict()  # (w, h) -> (framebuffer, colour, depth renderbuffers)
+
+        def _configure_main_framebuffer(self):
+            key = (self.viewport_width, self.viewport_height)
+            buffers = self._framebuffers.pop(key, None)
+            if buffers is None:
+                while len(self._framebuffers) >= MAX_CACHED_FRAMEBUFFERS:
+                    _, old = self._framebuffers.popitem(last=False)
+                    GL.glDeleteFramebuffers(1, [old[0]])
+                    GL.glDeleteRenderbuffers(2, [old[1], old[2]])
+                cb, db = GL.glGenRenderbuffers(2)
+                GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, cb)
+                GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_RGBA8, *key)
+                GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, db)
+                GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_DEPTH_COMPONENT24, *key)
+                fb = GL.glGenFramebuffers(1)
+                GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, fb)
+                GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0, GL.GL_RENDERBUFFER, cb)
+                GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT, GL.GL_RENDERBUFFER, db)
+                status = GL.glCheckFramebufferStatus(GL.GL_DRAW_FRAMEBUFFER)
+                if status != GL.GL_FRAMEBUFFER_COMPLETE:
+                    raise RuntimeError(f"offscreen framebuffer incomplete (status 0x{int(status):x})")
+                buffers = (fb, cb, db)
+            self._framebuffers[key] = buffers
+            self._main_fb, self._main_cb, self._main_db = buffers
+            self._main_fb_ms = self._main_fb  # pyrender draws into _main_fb_ms: the same, single-sample
+            self._main_fb_dims = key
+
+        def _delete_main_framebuffer(self):
+            for fb, cb, db in getattr(self, "_framebuffers", {}).values():
+                GL.glDeleteFramebuffers(1, [fb])
+                GL.glDeleteRenderbuffers(2, [cb, db])
+            self._framebuffers = OrderedDict()
+            self._main_fb = self._main_cb = self._main_db = None
+            self._main_fb_ms = self._main_cb_ms = self._main_db_ms = None
+            self._main_fb_dims = (None, None)
+
+        def _read_raw(self):
+            width, height = self.viewport_width, self.viewport_height
+            GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+            rgba = GL.glReadPixels(0, 0, width, height, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE)
+            rgba = np.frombuffer(rgba, dtype=np.uint8).reshape(height, width, 4)[::-1]
+            depth = GL.glReadPixels(0, 0, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT)
+            depth = np.frombuffer(depth, dtype=np.float32).reshape(height, width)[::-1]
+            return np.ascontiguousarray(rgba), np.ascontiguousarray(depth)
+
+        def _read_main_framebuffer(self, scene, flags):  # framebuffer path (EGL)
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
+            return self._read_raw()
+
+        def read_color_buf(self):  # default-framebuffer path (OSMesa): pyrender calls these two after render
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, 0)
+            return self._read_raw()[0]
+
+        def read_depth_buf(self):
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, 0)
+            return self._read_raw()[1]
+
+    class _MatrixCamera(pyrender.camera.Camera):
+        """A pyrender camera with a given OpenGL projection matrix."""
+
+        def __init__(self, P, znear, zfar):
+            super().__init__(znear=znear, zfar=zfar)
+            self.P = P
+
+        def get_projection_matrix(self, width=None, height=None):
+            return self.P
+
+    from types import SimpleNamespace
+
+    _GL = SimpleNamespace(pyrender=pyrender, GL=GL, Renderer=_SingleSampleRenderer, Camera=_MatrixCamera,
+                          platform=platform)
+    return _GL
+
+
+def _destroy_context_only(platform) -> None:
+    """EGL ``delete_context`` without ``eglTerminate``: pyrender terminates the display, which is shared
+    by every EGL context of the process, so deleting one renderer would break all the others."""
+    from OpenGL.EGL import eglDestroyContext
+
+    if platform._egl_display is not None and platform._egl_context is not None:
+        eglDestroyContext(platform._egl_display, platform._egl_context)
+    platform._egl_context = None
+    platform._egl_display = None
+
+
+def _new_renderer(width: int, height: int):
+    gl = _gl()
+    try:
+        r = gl.pyrender.OffscreenRenderer(width, height)
+    except Exception as exc:
+        hint = " (pyrender's OSMesa platform needs PyOpenGL>=3.1.5)" if gl.platform == "osmesa" else ""
+        raise RasterUnavailable(f"cannot create a {width}x{height} offscreen renderer with "
+                                f"{PLATFORM_ENV}={gl.platform}: {type(exc).__name__}: "
+                                f"{str(exc).splitlines()[0] if str(exc) else ''}{hint}") from None
+    if type(r._platform).__name__ == "EGLPlatform":
+        r._platform.delete_context = lambda: _destroy_context_only(r._platform)
+    r._platform.make_current()
+    r._renderer.delete()
+    r._renderer = gl.Renderer(width, height)
+    r._platform.make_uncurrent()
+    return r
+
+
+def _renderer(width: int, height: int):
+    """A single-sample offscreen renderer drawing width x height.
+
+    A platform with framebuffers (EGL) has one renderer for every size, which keeps one framebuffer per
+    size (``MAX_CACHED_FRAMEBUFFERS``); one without (OSMesa draws into a buffer of fixed size) has one
+    renderer per size (``MAX_CACHED_RENDERERS``, least recently used released first).
+    """
+    global _SHARED
+    key = (int(width), int(height))
+    if _SHARED is not None:
+        try:
+            _SHARED._platform.make_current()
+        except Exception:  # the context was lost (another EGL user terminated the display): start again
+            _SHARED = None
+        else:
+            _SHARED.viewport_width, _SHARED.viewport_height = key
+            return _SHARED
+    r = _RENDERERS.pop(key, None)
+    if r is None:
+        r = _new_renderer(*key)
+        if r._platform.supports_framebuffers():
+            _SHARED = r
+            return r
+        while len(_RENDERERS) >= MAX_CACHED_RENDERERS:
+            _, old = _RENDERERS.popitem(last=False)
+            old.delete()
+    _RENDERERS[key] = r
+    return r
+
+
+#: OpenGL's minimum sub-pixel precision of vertex positions (GL_SUBPIXEL_BITS is at least 4).
+GL_MIN_SUBPIXEL_BITS = 4
+
+
+def subpixel_bits() -> int:
+    """GL_SUBPIXEL_BITS of the platform: rasterizers snap vertices to a grid of 2^-bits pixels."""
+    gl = _gl()
+    if getattr(gl, "subpixel_bits", None) is None:
+        with _LOCK:
+            r = _renderer(8, 8)
+            r._platform.make_current()
+            gl.subpixel_bits = max(int(gl.GL.glGetIntegerv(gl.GL.GL_SUBPIXEL_BITS)), GL_MIN_SUBPIXEL_BITS)
+    return gl.subpixel_bits
+
+
+def ensure_available() -> str:
+    """Make (or reuse) an offscreen renderer now; the platform name, or ``RasterUnavailable``."""
+    with _LOCK:
+        _renderer(8, 8)
+        return _gl().platform
+
+
+def release_renderers() -> None:
+    """Release every renderer, framebuffer and OpenGL context made here."""
+    global _SHARED
+    with _LOCK:
+        cached = list(_RENDERERS.values()) + ([_SHARED] if _SHARED is not None else [])
+        _RENDERERS.clear()
+        _SHARED = None
+        for r in cached:
+            try:
+                r.delete()
+            except Exception:  # at interpreter exit the GL library may already be gone
+                pass
+
+
+atexit.register(release_renderers)
+
+
+# ------------------------------------------------------------------------------------------- projection
+def projection_gl(K: np.ndarray, width: int, height: int, znear: float, zfar: float) -> np.ndarray:
+    """(4, 4) float64 OpenGL projection for OpenCV intrinsics ``K`` (skew included) on a width x height
+    viewport: OpenGL camera point (x, -y, -z) of OpenCV point (x, y, z) lands on the window position whose
+    pixel is OpenCV pixel ``K @ (x/z, y/z, 1)``, pixel centres at +0.5 in OpenGL, rows flipped.
+    """
+    fx, s, cx = K[0, 0], K[0, 1], K[0, 2] - conventions.CORNER_TO_CENTER
+    fy, cy = K[1, 1], K[1, 2] - conventions.CORNER_TO_CENTER
+    P = np.zeros((4, 4))
+    P[0, 0] = 2.0 * fx / width
+    P[0, 1] = -2.0 * s / width
+    P[0, 2] = 1.0 - 2.0 * cx / width
+    P[1, 1] = 2.0 * fy / height
+    P[1, 2] = 2.0 * cy / height - 1.0
+    P[2, 2] = (zfar + znear) / (znear - zfar)
+    P[2, 3] = 2.0 * zfar * znear / (znear - zfar)
+    P[3, 2] = -1.0
+    return P
+
+
+def _canvas(camera, rays=None, oversample=1.0, bounds=None):
+    """The ideal pinhole canvas for ``camera`` and where each pixel's ray lands on it.
+
+    ``bounds`` ((2,) lo, (2,) hi), optional, is a box on the plane z = 1 outside which no ray can hit the
+    mesh (the box of its projected vertices when all are in front): the canvas covers only the rays inside.
+
+    Returns ``(K_canvas, (Wc, Hc), scale, uv, rendered)`` with ``uv`` (H*W, 2) float64 canvas positions
+    of the rays (OpenCV convention; -1 for rays that cannot hit anything or are not drawn) or None for a
+    pinhole camera (the canvas is the image).
+    """
+    if not camera.has_distortion:
+        return camera.K.copy(), (camera.width, camera.height), 1.0, None, np.ones(camera.width * camera.height,
+                                                                                   bool)
+    xy, valid = camera.undistorted_normalized() if rays is None else rays
+    rendered = valid & (np.hypot(xy[:, 0], xy[:, 1]) <= np.tan(np.radians(MAX_RAY_ANGLE_DEG)))
+    reach = rendered.copy()
+    if bounds is not None:
+        lo, hi = bounds
+        reach &= np.all((xy >= lo) & (xy <= hi), axis=1)
+    if not reach.any():
+        return camera.K.copy(), (1, 1), 1.0, np.full((len(xy), 2), -1.0), rendered
+    # Positions on the ideal image at scale 1, relative to the principal point.
+    a = camera.fx * xy[:, 0] + camera.skew * xy[:, 1]
+    b = camera.fy * xy[:, 1]
+    # Smallest local magnification (ideal pixels per image pixel) from neighbouring pixels' rays.
+    H, W = camera.height, camera.width
+    A, B, ok = a.reshape(H, W), b.reshape(H, W), reach.reshape(H, W)
+    ju = np.stack([A[:-1, 1:] - A[:-1, :-1], B[:-1, 1:] - B[:-1, :-1]], -1)
+    jv = np.stack([A[1:, :-1] - A[:-1, :-1], B[1:, :-1] - B[:-1, :-1]], -1)
+    both = ok[:-1, :-1] & ok[:-1, 1:] & ok[1:, :-1]
+    scale = 1.0
+    if both.any():
+        # smallest singular value of each 2x2 [d/du d/dv] in closed form: det / largest
+        j00, j10, j01, j11 = ju[both][:, 0], ju[both][:, 1], jv[both][:, 0], jv[both][:, 1]
+        S = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
+        D = np.abs(j00 * j11 - j01 * j10)
+        s_max = np.sqrt(0.5 * (S + np.sqrt(np.maximum(S * S - 4.0 * D * D, 0.0))))
+        sigma_min = float((D / np.where(s_max > 0, s_max, 1.0)).min())
+        scale = float(np.clip(1.0 / sigma_min, 1.0, MAX_CANVAS_SCALE)) if sigma_min > 0 else MAX_CANVAS_SCALE
+    scale *= float(oversample)
+    lo = np.array([a[reach].min(), b[reach].min()])
+    hi = np.array([a[reach].max(), b[reach].max()])
+    size = lambda s: np.ceil(s * (hi - lo)).astype(int) + 2 * CANVAS_PAD + 1  # noqa: E731
+    while np.prod(size(scale).astype(float)) > MAX_CANVAS_PIXELS or size(scale).max() > MAX_CANVAS_SIDE:
+        scale *= 0.9
+    Wc, Hc = (int(n) for n in size(scale))
+    cx_c, cy_c = CANVAS_PAD - scale * lo[0], CANVAS_PAD - scale * lo[1]
+    Kc = np.array([[scale * camera.fx, scale * camera.skew, cx_c], [0.0, scale * camera.fy, cy_c], [0, 0, 1.0]])
+    uv = np.stack([scale * a + cx_c, scale * b + cy_c], axis=1)
+    uv[~reach] = -1.0
+    return Kc, (Wc, Hc), scale, uv, rendered
+
+
+def _tiles(n: int) -> list[int]:
+    """Offsets of tiles of size min(n, TILE) covering [0, n); the last one is moved back inside."""
+    t = min(n, TILE)
+    return sorted({min(k * t, n - t) for k in range(-(-n // t))})
+
+
+# ---------------------------------------------------------------------------------------------- render
+def _render_canvas(points_gl, faces, Kc, canvas_size, znear, zfar, cull_back, stats):
+    """Draw ``faces`` (F, 3) of ``points_gl`` (OpenGL camera frame) on the canvas: (Hc, Wc) int64 index
+    into ``faces`` (-1 empty) and (Hc, Wc) float32 window depth (1 empty)."""
+    gl = _gl()
+    pyrender = gl.pyrender
+    Wc, Hc = canvas_size
+    tw, th = min(Wc, TILE), min(Hc, TILE)
+    positions = np.ascontiguousarray(points_gl[faces].reshape(-1, 3), dtype=np.float32)
+    n = len(faces)
+    index = np.full((Hc, Wc), -1, dtype=np.int64)
+    wdepth = np.ones((Hc, Wc), dtype=np.float32)
+    renderer = _renderer(tw, th)
+    material = pyrender.MetallicRoughnessMaterial(baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0,
+                                                  roughnessFactor=1.0, doubleSided=not cull_back)
+    n_pass = max(1, -(-n // IDS_PER_PASS))
+    offsets_x, offsets_y = _tiles(Wc), _tiles(Hc)
+    bad = 0
+    for p in range(n_pass):
+        first = p * IDS_PER_PASS
+        local = np.arange(n, dtype=np.int64) - first + 1
+        code = np.where((local >= 1) & (local <= IDS_PER_PASS), local, 0)
+        rgb = np.stack([code & 255, (code >> 8) & 255, (code >> 16) & 255], axis=1).astype(np.float32) / 255.0
+        colors = np.repeat(np.concatenate([rgb, np.ones((n, 1), np.float32)], axis=1), 3, axis=0)
+        prim = pyrender.Primitive(positions=positions, color_0=colors, mode=pyrender.constants.GLTF.TRIANGLES,
+                                  material=material)
+        scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=[0.0, 0.0, 0.0])
+        pmesh = pyrender.Mesh([prim])
+        scene.add(pmesh, pose=np.eye(4))
+        cam_node = scene.add(gl.Camera(np.eye(4), znear, zfar), pose=np.eye(4))
+        for oy in offsets_y:
+            for ox in offsets_x:
+                K_tile = Kc.copy()
+                K_tile[0, 2] -= ox
+                K_tile[1, 2] -= oy
+                cam_node.camera.P = projection_gl(K_tile, tw, th, znear, zfar)
+                rgba, w = renderer.render(scene, flags=pyrender.RenderFlags.FLAT)
+                got = (rgba[..., 0].astype(np.int64) | (rgba[..., 1].astype(np.int64) << 8)
+                       | (rgba[..., 2].astype(np.int64) << 16))
+                bad += int(np.count_nonzero(got > min(IDS_PER_PASS, n - first)))
+                drawn = got > 0
+                sub = index[oy:oy + th, ox:ox + tw]
+                sub[drawn] = first + got[drawn] - 1
+                if p == 0:
+                    wdepth[oy:oy + th, ox:ox + tw] = w
+                stats["tiles"] = stats.get("tiles", 0) + 1
+        # Drop the scene's GPU buffers now rather than at the next render of this renderer.
+        renderer._platform.make_current()
+        prim.delete()
+        renderer._renderer._meshes.discard(pmesh)
+        renderer._platform.make_uncurrent()
+    if bad:
+        raise RuntimeError(f"rasterizer returned {bad} pixels whose colour is not a face code (colours were "
+                           f"blended or converted: multisampling, gamma or lighting is on)")
+    stats["passes"] = n_pass
+    stats["tile_size"] = (tw, th)
+    return index, wdepth
+
+
+def _sample_depth(index, wdepth, uv, face_near):
+    """Window depth at the canvas positions ``uv`` (N, 2) on the face ``face_near`` (N,) seen by the nearest
+    sample: bilinear when the 2x2 neighbourhood is all that face, the plane through three corners when
+    three are, else the nearest sample's. Returns (N,) float64 w and (N,) bool exact."""
+    u, v = uv[:, 0], uv[:, 1]
+    i0 = np.floor(u).astype(np.int64)
+    j0 = np.floor(v).astype(np.int64)
+    fu, fv = u - i0, v - j0
+    corners = [(0, 0), (1, 0), (0, 1), (1, 1)]
+    same = np.stack([index[j0 + dj, i0 + di] == face_near for di, dj in corners], axis=1)
+    wc = np.stack([wdepth[j0 + dj, i0 + di].astype(np.float64) for di, dj in corners], axis=1)
+    n_same = same.sum(axis=1)
+    w = np.empty(len(u))
+    exact = np.zeros(len(u), dtype=bool)
+
+    # nearest sample (cv2.remap's rounding: half to even, as np.rint)
+    ni = np.rint(u.astype(np.float32)).astype(np.int64)
+    nj = np.rint(v.astype(np.float32)).astype(np.int64)
+    w[:] = wdepth[nj, ni]
+
+    four = n_same == 4
+    w[four] = ((1 - fu) * (1 - fv) * wc[:, 0] + fu * (1 - fv) * wc[:, 1] + (1 - fu) * fv * wc[:, 2]
+               + fu * fv * wc[:, 3])[four]
+    exact |= four
+    three = n_same == 3
+    if three.any():
+        k = np.flatnonzero(three)
+        missing = np.argmin(same[k], axis=1)
+        mi, mj = np.array(corners)[missing].T
+        oi, oj = 1 - mi, 1 - mj  # the corner opposite the missing one, and the two beside it
+        idx = lambda di, dj: di + 2 * dj  # noqa: E731
+        w_o = wc[k, idx(oi, oj)]
+        w_u = wc[k, idx(mi, oj)]  # differs from the opposite corner in u only
+        w_v = wc[k, idx(oi, mj)]  # in v only
+        w[k] = w_o + (fu[k] - oi) * (w_u - w_o) / (mi - oi) + (fv[k] - oj) * (w_v - w_o) / (mj - oj)
+        exact[k] = True
+    return w, exact
+
+
+def rasterize(camera, mesh, backface: str = "count", oversample: float = 1.0, rays=None) -> Raster:
+    """What ``camera`` sees at every pixel centre, drawn by pyrender (see the module docstring).
+
+    Parameters
+    ----------
+    camera : calib.Camera
+    mesh : trimesh.Trimesh, Mesh, (vertices, faces) or path
+        Anything ``visibility.mesh.load_mesh`` takes. Degenerate faces are not drawn (the engine never
+        hits them either).
+    backface : {"count", "cull"}
+        Draw back faces (as ``Scene.cast``'s default) or cull them (front = counter-clockwise on screen,
+        outward normal ``(B-A) x (C-A)`` towards the camera, as the engine's ``det > 0``).
+    oversample : float
+        Distorted cameras: canvas pixels per image pixel beyond the default scale (finer canvas, nearer
+        samples, oversample^2 times the pixels to draw).
+    rays : ((H*W, 2) float64, (H*W,) bool), optional
+        ``camera.undistorted_normalized()`` when the caller has it already (distorted cameras).
+
+    Returns
+    -------
+    Raster
+
+    Raises
+    ------
+    RasterUnavailable
+        No headless OpenGL platform works.
+    """
+    if backface not in BACKFACE_MODES:
+        raise ValueError(f"backface must be one of {BACKFACE_MODES}, got {backface!r}")
+    t0 = time.perf_counter()
+    mesh = load_mesh(mesh)
+    H, W = camera.height, camera.width
+    # camera-relative, in float64, before anything is rounded to float32
+    points_cam = mesh.relative_to(camera.center) @ camera.R.T
+    draw = np.flatnonzero(~mesh.degenerate)
+    faces = mesh.faces[draw]
+    tri_z = points_cam[faces][:, :, 2]
+    front = tri_z.max(axis=1) > 0
+    draw, faces, tri_z = draw[front], faces[front], tri_z[front]
+    bounds = None
+    if len(faces) and tri_z.min() > 0:  # every face in front: its rays lie inside the projected vertices' box
+        tri = points_cam[faces]
+        proj = tri[:, :, :2] / tri[:, :, 2:]
+        lo, hi = proj.reshape(-1, 2).min(axis=0), proj.reshape(-1, 2).max(axis=0)
+        pad = BOUNDS_PAD_REL * (1.0 + np.maximum(np.abs(lo), np.abs(hi)))
+        bounds = (lo - pad, hi + pad)
+    Kc, canvas_size, scale, uv, rendered = _canvas(camera, rays, oversample, bounds)
+    stats = dict(canvas_size=canvas_size, canvas_scale=scale, faces_drawn=len(faces))
+    empty = Raster(np.full((H, W), -1, np.int32), np.zeros((H, W), np.float32), np.zeros((H, W)), 0.0, 0.0, 0.0,
+                   rendered.reshape(H, W), np.zeros((H, W), bool), Kc, canvas_size, stats)
+    if len(faces) == 0 or not rendered.any() or (uv is not None and not np.any(uv[:, 0] >= 0)):
+        stats["subpixel_bits"] = subpixel_bits()
+        return empty
+
+    zmax = float(tri_z.max())
+    zmin = float(tri_z.min())
+    zfar = zmax * (1.0 + NEAR_FAR_MARGIN)
+    znear = zmin * (1.0 - NEAR_FAR_MARGIN) if zmin > 0 else NEAR_FLOOR_REL * zfar
+    stats["near_clipped"] = bool(zmin <= znear)
+    points_gl = points_cam @ conventions.OPENGL_FROM_OPENCV
+
+    with _LOCK:
+        t1 = time.perf_counter()
+        index, wdepth = _render_canvas(points_gl, faces, Kc, canvas_size, znear, zfar, backface == "cull", stats)
+        t2 = time.perf_counter()
+        stats["platform"] = _gl().platform
+        stats["subpixel_bits"] = subpixel_bits()
+
+    if uv is None:
+        idx = index.reshape(-1)
+        w = wdepth.reshape(-1).astype(np.float64)
+        exact = idx >= 0
+    else:
+        # face ids: nearest neighbour through the engine's own rays, on the index as four bytes
+        Hc, Wc = index.shape
+        code = (index + 1).astype(np.uint32).view(np.uint8).reshape(Hc, Wc, 4)
+        map_u = uv[:, 0].astype(np.float32).reshape(H, W)
+        map_v = uv[:, 1].astype(np.float32).reshape(H, W)
+        picked = cv2.remap(code, map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        idx = np.ascontiguousarray(picked).view(np.uint32).reshape(-1).astype(np.int64) - 1
+        idx[~rendered] = -1
+        w = np.ones(H * W)
+        exact = np.zeros(H * W, dtype=bool)
+        hit = np.flatnonzero(idx >= 0)
+        w[hit], exact[hit] = _sample_depth(index, wdepth, uv[hit], idx[hit])
+    hit = idx >= 0
+    face_id = np.where(hit, draw[np.where(hit, idx, 0)], -1).astype(np.int32).reshape(H, W)
+    z = znear * zfar / (zfar - w * (zfar - znear))
+    depth = np.where(hit, z, 0.0).reshape(H, W)
+    stats.update(render_s=t2 - t1, total_s=time.perf_counter() - t0)
+    return Raster(face_id, depth.astype(np.float32), depth, znear, zfar, float(depth_step(zfar, znear, zfar)),
+                  rendered.reshape(H, W),
+                  exact.reshape(H, W), Kc, canvas_size, stats)
