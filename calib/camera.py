@@ -41,6 +41,31 @@ def nearest_rotation(R: np.ndarray, source: str | None = None) -> np.ndarray:
     return U @ Vt
 
 
+def look_at_pose(eye, target, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+    """World-to-camera ``R, t`` (OpenCV axes) of a camera at ``eye`` looking at ``target``, with ``up`` up in
+    the image (image y points along -``up`` projected). Looking along ``up`` picks any perpendicular.
+
+    Examples
+    --------
+    >>> R, t = look_at_pose([0, -10, 0], [0, 0, 0])
+    >>> R.round(12).tolist()   # x right = +X, y down = -Z, z forward = +Y
+    [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]
+    """
+    eye = np.asarray(eye, dtype=np.float64)
+    z = np.asarray(target, dtype=np.float64) - eye
+    n = np.linalg.norm(z)
+    if not np.isfinite(n) or n == 0:
+        raise ValueError("look-at eye and target must differ")
+    z /= n
+    x = np.cross(z, np.asarray(up, dtype=np.float64))
+    if np.linalg.norm(x) < 1e-12:
+        x = np.cross(z, [1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.cross(z, [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z]) + 0.0  # no negative zeros
+    return R, -R @ eye
+
+
 class Camera:
     """A calibrated camera.
 
@@ -180,18 +205,9 @@ class Camera:
                       self.name if name is None else name, self.source)
 
     def look_at(self, eye, target, up=(0.0, 0.0, 1.0), name=None) -> "Camera":
-        """The same intrinsics placed at ``eye`` looking at ``target`` (image y axis towards -``up``)."""
-        eye = np.asarray(eye, dtype=np.float64)
-        z = np.asarray(target, dtype=np.float64) - eye
-        z /= np.linalg.norm(z)
-        up = np.asarray(up, dtype=np.float64)
-        x = np.cross(z, -up)
-        if np.linalg.norm(x) < 1e-12:  # looking along up: any perpendicular will do
-            x = np.cross(z, [1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.cross(z, [0.0, 1.0, 0.0])
-        x /= np.linalg.norm(x)
-        y = np.cross(z, x)
-        R = np.stack([x, y, z])
-        return self.with_pose(R, -R @ eye, name)
+        """The same intrinsics placed at ``eye`` looking at ``target``, ``up`` up in the image."""
+        R, t = look_at_pose(eye, target, up)
+        return self.with_pose(R, t, name)
 
     # ------------------------------------------------------------- intrinsics
     @property

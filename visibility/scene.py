@@ -13,9 +13,13 @@ import numpy as np
 
 from .accel import tiles
 from .hits import Hits, RayHits
+from .kernels import methods
 from .mesh import Mesh, load_mesh
 
 BACKFACE_MODES = ("count", "cull")
+
+#: Undistorted pixel grids a Scene keeps (one per set of intrinsics; 33 MB each at 1920x1080).
+GRID_CACHE_ENTRIES = 4
 
 
 def _cull(backface: str) -> bool:
@@ -42,6 +46,7 @@ class Scene:
         _cull(backface)
         self.face_ok = ~self.mesh.degenerate
         self._bvh = None
+        self._grids: dict = {}
 
     @property
     def n_faces(self) -> int:
@@ -55,7 +60,8 @@ class Scene:
             self._bvh = BVH(self.mesh.vertices, self.mesh.faces, self.face_ok)
         return self._bvh
 
-    def cast(self, camera, backface: str | None = None) -> Hits:
+    def cast(self, camera, backface: str | None = None, method: str | None = None,
+             precision: str | None = None) -> Hits:
         """What ``camera`` sees at every pixel centre.
 
         Parameters
@@ -63,6 +69,11 @@ class Scene:
         camera : calib.Camera
         backface : {"count", "cull"}, optional
             Overrides the scene's default.
+        method : str, optional
+            Ray/triangle method (``visibility.kernels.methods.METHODS``); the engine's own,
+            ``moller_trumbore_watertight``, by default.
+        precision : {"float64", "float32"}, optional
+            The method's arithmetic; by default ``methods.default_precision`` (see docs/methods.md).
 
         Returns
         -------
@@ -73,14 +84,16 @@ class Scene:
         cull_back = _cull(backface or self.backface)
         t0 = time.perf_counter()
         if camera.has_distortion:
-            xy, valid = camera.undistorted_normalized()
+            xy, valid = self._undistorted_grid(camera)
         else:
             xy = valid = None  # rays are made on the fly from K, bit for bit as Camera.pixel_rays makes them
         t1 = time.perf_counter()
         verts_rel = self.mesh.relative_to(camera.center)
+        method = method or methods.DEFAULT_METHOD
+        precision = precision or methods.default_precision(verts_rel, self.mesh.faces, self.face_ok, camera)
         face_id, t, depth, bary, stats = tiles.cast_camera(
             verts_rel, self.mesh.faces, self.face_ok, camera.R, camera.K, camera.width, camera.height,
-            xy, valid, cull_back)
+            xy, valid, cull_back, method, precision)
         visible, counts = tiles.face_pixel_counts(face_id, self.n_faces)
         t2 = time.perf_counter()
         stats.update(undistort_s=t1 - t0, cast_s=t2 - t1, degenerate_faces=self.mesh.n_degenerate,
@@ -88,6 +101,29 @@ class Scene:
         h, w = camera.height, camera.width
         return Hits(face_id.reshape(h, w), depth.reshape(h, w), bary.reshape(h, w, 2), t.reshape(h, w),
                     visible, counts, stats)
+
+    def _undistorted_grid(self, camera):
+        """The full-image undistorted grid of a distorted camera, kept per intrinsics.
+
+        Newton's inverse per pixel is most of a distorted view's cost (0.6 s of 1 s for a 1080x1920 fox
+        frame) and depends on the intrinsics only, which the views of one capture share. The kernels only
+        read the arrays, so handing out the cached ones gives the same bits as recomputing them.
+        """
+        key = (camera.model, camera.width, camera.height, camera.K.tobytes(), camera.dist.tobytes())
+        grid = self._grids.get(key)
+        if grid is None:
+            grid = camera.undistorted_normalized()
+            if len(self._grids) >= GRID_CACHE_ENTRIES:
+                self._grids.pop(next(iter(self._grids)))
+            self._grids[key] = grid
+        return grid
+
+    def visible_points(self, points, camera, tolerance=None, backface=None):
+        """Which 3D points ``camera`` sees: in the image, in front, not occluded by the mesh beyond
+        ``tolerance`` (world units; default 1e-5 of each point's distance). See ``visibility.points``."""
+        from .points import visible_points
+
+        return visible_points(self, points, camera, tolerance, backface)
 
     def cast_rays(self, origins, directions, backface: str | None = None) -> RayHits:
         """Closest hits of arbitrary rays (BVH path).

@@ -1,0 +1,370 @@
+"""Batches of views: across-view outputs, best views and thresholds, resume (also after kill -9), a process
+pool and a Dask LocalCluster writing the same bytes as the local run, point visibility.
+
+The fox set (67 frames of a real phone capture) runs at 1/8 of its 1080x1920 resolution against the cow
+mesh placed where the capture looks, so every test here stays small.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import trimesh
+
+from calib import Camera, load_cameras
+from visibility import Scene, demo, outputs
+from visibility.batch import (BatchOptions, View, across_views, make_views, run_batch, view_hash,
+                              viewing_angles_deg)
+from visibility.mesh import load_mesh
+from visibility.points import visible_points
+
+SCALE = 0.125
+
+
+@pytest.fixture(scope="module")
+def fox_path(calib_dir):
+    return calib_dir / "nerf_transforms_instant_ngp_fox.json"
+
+
+@pytest.fixture(scope="module")
+def fox_cams(fox_path):
+    return [demo.scaled_camera(c, SCALE) for c in load_cameras(fox_path)]
+
+
+@pytest.fixture(scope="module")
+def cow_path(tmp_path_factory, mesh_dir, fox_path):
+    cams = load_cameras(fox_path)
+    cow = trimesh.load(mesh_dir / "cow.obj", process=False, force="mesh")
+    path = tmp_path_factory.mktemp("mesh") / "cow_fox.ply"
+    demo.place_mesh(cow, cams, fraction=0.8).export(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def fox_local(tmp_path_factory, cow_path, fox_cams):
+    out = tmp_path_factory.mktemp("fox_local")
+    summary = run_batch(cow_path, fox_cams, out, BatchOptions(progress=False))
+    return out, summary
+
+
+def comparable_tree(root: Path) -> dict:
+    """Every file under ``root``, as bytes; ``done.json`` parsed without its timings; ``summary.json`` left
+    out (its timings and run counts differ by design)."""
+    out = {}
+    for p in sorted(root.rglob("*")):
+        if not p.is_file() or p.name == "summary.json":
+            continue
+        rel = p.relative_to(root).as_posix()
+        if p.name == outputs.DONE_NAME:
+            done = json.loads(p.read_text())
+            done.pop("timings")
+            out[rel] = done
+        else:
+            out[rel] = p.read_bytes()
+    return out
+
+
+def summary_without_timings(summary: dict) -> dict:
+    s = json.loads(json.dumps(summary))
+    s.pop("run")
+    s.pop("options")
+    for v in s["views"]:
+        v.pop("timings")
+        v.pop("resumed")
+    return s
+
+
+# ------------------------------------------------------------------------------------ across views
+def test_across_view_outputs(fox_local, cow_path, fox_cams):
+    out, summary = fox_local
+    mesh = load_mesh(cow_path)
+    names = json.loads((out / "views.json").read_text())
+    assert names == [v["name"] for v in summary["views"]] == outputs.safe_view_names(c.name for c in fox_cams)
+    assert len(names) == 67 and names[0] == "0001"
+    m = sp.load_npz(out / "visibility.npz")
+    assert m.format == "csr" and m.shape == (mesh.n_faces, 67)
+    for j in (0, 33, 66):
+        name = names[j]
+        with np.load(out / name / "hits.npz") as z:
+            fid = z["face_id"]
+        counts = np.bincount(fid[fid >= 0], minlength=mesh.n_faces)
+        assert np.array_equal(m[:, j].toarray().ravel(), counts)
+        assert summary["views"][j]["pixels_hit"] == int((fid >= 0).sum()) > 0
+        listed = [int(x) for x in (out / name / "visible_faces.txt").read_text().split()]
+        assert listed == np.flatnonzero(counts).tolist()
+    assert np.array_equal(np.asarray(m.sum(axis=0)).ravel(), [v["pixels_hit"] for v in summary["views"]])
+
+    best = np.load(out / "best_view.npz")
+    seen = best["view"] >= 0
+    unseen = [int(x) for x in (out / "unseen_faces.txt").read_text().split()]
+    assert unseen == np.flatnonzero(~seen).tolist()
+    assert summary["across_views"]["faces_unseen"] == len(unseen) > 0
+    assert summary["across_views"]["faces_seen"] == int(seen.sum()) > 0
+    # best view by brute force for some faces: most pixels, then smallest angle
+    centers = np.array([c.center for c in fox_cams])
+    dense = m.toarray()
+    for f in np.flatnonzero(seen)[:: max(1, int(seen.sum()) // 200)]:
+        cols = np.flatnonzero(dense[f])
+        ang = viewing_angles_deg(mesh.vertices, mesh.faces, np.full(len(cols), f), centers[cols])
+        top = cols[dense[f, cols] == dense[f, cols].max()]
+        want = top[np.argmin(ang[np.isin(cols, top)])]
+        assert best["view"][f] == want and best["pixels"][f] == dense[f].max()
+        assert best["angle_deg"][f] == pytest.approx(ang[cols == want][0], abs=1e-4)
+    ply = trimesh.load(out / "visible_mesh.ply", process=False)
+    assert len(ply.faces) == int(seen.sum())
+    ply_raw = trimesh.exchange.ply.load_ply(open(out / "visible_mesh.ply", "rb"))
+    face_ids = ply_raw["metadata"]["_ply_raw"]["face"]["data"]["face_id"]
+    assert np.array_equal(face_ids, np.flatnonzero(seen))
+    np.testing.assert_allclose(ply.vertices[ply.faces[0]], mesh.vertices[mesh.faces[face_ids[0]]], rtol=1e-6)
+
+
+def test_thresholds(fox_local, cow_path, fox_cams):
+    out, _ = fox_local
+    mesh = load_mesh(cow_path)
+    m = sp.load_npz(out / "visibility.npz")
+    views = make_views(fox_cams)
+    csc = m.tocsc()
+    csc.sort_indices()
+    columns = [(csc.indices[a:b].astype(np.int64), csc.data[a:b].astype(np.int64))
+               for a, b in zip(csc.indptr[:-1], csc.indptr[1:])]
+    base = across_views(mesh, views, columns)
+    strict_px = across_views(mesh, views, columns, min_pixels=3)
+    strict_ang = across_views(mesh, views, columns, max_angle_deg=45.0)
+    assert strict_px["seen"].sum() < base["seen"].sum() and strict_ang["seen"].sum() < base["seen"].sum()
+    assert not (strict_px["seen"] & ~base["seen"]).any() and not (strict_ang["seen"] & ~base["seen"]).any()
+    s = strict_px["seen"]
+    assert np.all(strict_px["best_pixels"][s] >= 3)
+    assert np.all(strict_ang["best_angle_deg"][strict_ang["seen"]] <= 45.0)
+    assert not across_views(mesh, views, columns, max_angle_deg=0.0)["seen"].any()
+    # the matrix keeps every count whatever the thresholds
+    assert (strict_px["matrix"] != base["matrix"]).nnz == 0
+
+
+def test_best_view_ties_go_to_the_most_frontal_view():
+    """One triangle in z = 0 (normal +z), seen with equal pixel counts by an oblique and a frontal view."""
+    mesh = load_mesh((np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float), np.array([[0, 1, 2]])))
+    K = [[10, 0, 4.5], [0, 10, 4.5], [0, 0, 1]]
+    oblique = Camera(K, width=10, height=10, t=-np.array([3.0, 0.0, 3.0]))
+    frontal = Camera(K, width=10, height=10, t=-np.array([0.3, 0.3, 5.0]))
+    more = Camera(K, width=10, height=10, t=-np.array([5.0, 0.0, 1.0]))
+    views = [View(0, "oblique", None, oblique), View(1, "frontal", None, frontal), View(2, "more", None, more)]
+    col = (np.array([0]), np.array([7]))
+    res = across_views(mesh, views, [col, col, (np.array([0]), np.array([5]))])
+    assert res["best_view"][0] == 1 and res["best_pixels"][0] == 7
+    assert res["best_angle_deg"][0] == pytest.approx(np.degrees(np.arccos(5 / np.linalg.norm([0.3 - 1 / 3, 0.3 - 1 / 3, 5]))), abs=1e-4)
+    res = across_views(mesh, views, [col, col, (np.array([0]), np.array([9]))])
+    assert res["best_view"][0] == 2  # more pixels wins over a smaller angle
+    res = across_views(mesh, views[:1], [col], max_angle_deg=30.0)
+    assert res["best_view"][0] == -1 and np.isnan(res["best_angle_deg"][0])
+
+
+# -------------------------------------------------------------------------------- parallel paths
+def test_process_pool_matches_local(tmp_path, fox_local, cow_path, fox_cams):
+    out, summary = fox_local
+    pooled = run_batch(cow_path, fox_cams, tmp_path, BatchOptions(workers=2, progress=False))
+    assert comparable_tree(tmp_path) == comparable_tree(out)
+    assert summary_without_timings(pooled) == summary_without_timings(summary)
+
+
+def test_dask_local_cluster_matches_local(tmp_path, fox_local, cow_path, fox_cams):
+    pytest.importorskip("dask.distributed")
+    out, summary = fox_local
+    dasked = run_batch(cow_path, fox_cams, tmp_path, BatchOptions(dask="local:2", progress=False))
+    assert dasked["run"]["dask"] == "local:2" and dasked["run"]["views_computed"] == 67
+    assert comparable_tree(tmp_path) == comparable_tree(out)
+    assert summary_without_timings(dasked) == summary_without_timings(summary)
+
+
+def test_dask_scheduler_address_from_the_cli(tmp_path, fox_local, cow_path, fox_path):
+    distributed = pytest.importorskip("dask.distributed")
+    out, _ = fox_local
+    names = json.loads((out / "views.json").read_text())[:4]
+    from visibility.cli import main
+
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        code = main(["run", "--mesh", str(cow_path), "--calib", str(fox_path), "--scale", str(SCALE), "--out",
+                     str(tmp_path), "--quiet", "--dask", cluster.scheduler_address, "--views", *names])
+    assert code == 0
+    ref = comparable_tree(out)
+    got = comparable_tree(tmp_path)
+    for name in names:
+        for f in outputs.VIEW_FILES + (outputs.DONE_NAME,):
+            assert got[f"{name}/{f}"] == ref[f"{name}/{f}"]
+
+
+# ------------------------------------------------------------------------------------------ resume
+def test_rerun_skips_finished_views(tmp_path, fox_local, cow_path, fox_cams):
+    out, summary = fox_local
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy)
+    again = run_batch(cow_path, fox_cams, copy, BatchOptions(progress=False))
+    assert again["run"]["views_computed"] == 0 and again["run"]["views_resumed"] == 67
+    assert comparable_tree(copy) == comparable_tree(out)
+    assert summary_without_timings(again) == summary_without_timings(summary)
+
+
+def test_rerun_redoes_broken_and_changed_views(tmp_path, fox_local, cow_path, fox_cams):
+    out, _ = fox_local
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy)
+    names = json.loads((copy / "views.json").read_text())
+    (copy / names[0] / outputs.DONE_NAME).unlink()                      # killed before its marker
+    with open(copy / names[1] / "hits.npz", "r+b") as f:                 # file damaged after the run
+        f.truncate(10)
+    (copy / names[2] / "mask.png").unlink()                              # file missing
+    (copy / names[3] / ".overlay.png.tmp-999").write_bytes(b"half")      # stray temporary
+    (copy / ".visibility.npz.tmp-999").write_bytes(b"half")
+    done = json.loads((copy / names[4] / outputs.DONE_NAME).read_text())
+    done["hash"] = "0" * 64                                              # written with other inputs
+    outputs.write_json_atomic(copy / names[4] / outputs.DONE_NAME, done)
+    again = run_batch(cow_path, fox_cams, copy, BatchOptions(progress=False))
+    assert again["run"]["views_computed"] == 4
+    assert {v["name"] for v in again["views"] if not v["resumed"]} == {names[0], names[1], names[2], names[4]}
+    assert comparable_tree(copy) == comparable_tree(out)
+
+
+def test_changed_options_change_every_hash(fox_cams, cow_path):
+    mesh = load_mesh(cow_path)
+    from visibility.batch import mesh_hash
+
+    views = make_views(fox_cams[:3])
+    sha = mesh_hash(mesh)
+    count = [view_hash(sha, v, "count") for v in views]
+    assert len(set(count)) == 3
+    assert not set(count) & {view_hash(sha, v, "cull") for v in views}
+    moved = mesh.vertices.copy()
+    moved[0, 0] += 1e-9
+    sha2 = mesh_hash(load_mesh((moved, mesh.faces)))
+    assert not set(count) & {view_hash(sha2, v, "count") for v in views}
+    assert [view_hash(sha, v, "count") for v in make_views(fox_cams[:3])] == count
+
+
+def test_kill_9_mid_run_then_resume_matches_uninterrupted(tmp_path, fox_local, cow_path, fox_path):
+    out, _ = fox_local
+    target = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "visibility", "run", "--mesh", str(cow_path), "--calib", str(fox_path),
+           "--scale", str(SCALE), "--out", str(target), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if len(list(target.glob(f"*/{outputs.DONE_NAME}"))) >= 5:
+                break
+            time.sleep(0.002)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    n_done = len(list(target.glob(f"*/{outputs.DONE_NAME}")))
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()
+    assert 5 <= n_done < 67
+    assert not (target / "summary.json").exists()
+    from visibility.cli import main
+
+    assert main(cmd[3:]) == 0
+    summary = json.loads((target / "summary.json").read_text())
+    assert summary["run"]["views_resumed"] == n_done  # a marker is there only when its view is complete
+    assert comparable_tree(target) == comparable_tree(out)
+
+
+def test_ctrl_c_stops_with_status_130_and_resumes(tmp_path, fox_local, cow_path, fox_path):
+    out, _ = fox_local
+    target = tmp_path / "interrupted"
+    cmd = [sys.executable, "-m", "visibility", "run", "--mesh", str(cow_path), "--calib", str(fox_path),
+           "--scale", str(SCALE), "--out", str(target), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None and not list(target.glob(f"*/{outputs.DONE_NAME}")):
+        time.sleep(0.002)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines() == ["visibility: interrupted; rerun the same command to resume"]
+    from visibility.cli import main
+
+    assert main(cmd[3:]) == 0
+    assert comparable_tree(target) == comparable_tree(out)
+
+
+# ---------------------------------------------------------------------------------- point visibility
+@pytest.fixture(scope="module")
+def point_scene(cow_path, fox_cams):
+    scene = Scene(cow_path)
+    cam = fox_cams[40]
+    return scene, cam, scene.cast(cam)
+
+
+def _points_at_depth(cam, hits, scale):
+    """Points on every hit pixel's ray at ``scale`` times the engine's z-depth there."""
+    _, dirs, _ = cam.pixel_rays()
+    dirs_cam, _ = cam.rays_cam()
+    hit = (hits.face_id >= 0).ravel()
+    z = hits.depth.ravel()[hit].astype(np.float64) * scale
+    return cam.center + dirs[hit] * (z / dirs_cam[hit, 2])[:, None]
+
+
+def test_points_on_the_surface_are_visible(point_scene):
+    scene, cam, hits = point_scene
+    _, dirs, _ = cam.pixel_rays()
+    hit = (hits.face_id >= 0).ravel()
+    on_surface = cam.center + dirs[hit] * hits.t.ravel()[hit][:, None]
+    assert hit.sum() > 500
+    assert visible_points(scene, on_surface, cam).all()
+
+
+def test_points_against_depth_maps(point_scene):
+    scene, cam, hits = point_scene
+    assert visible_points(scene, _points_at_depth(cam, hits, 0.99), cam).all()        # in front of the surface
+    assert not visible_points(scene, _points_at_depth(cam, hits, 1.01), cam).any()    # behind it
+    # a tolerance larger than the gap lets the points behind through
+    behind = _points_at_depth(cam, hits, 1.001)
+    dist = np.linalg.norm(behind - cam.center, axis=1)
+    assert visible_points(scene, behind, cam, tolerance=float(0.01 * dist.max())).all()
+    # rays that hit nothing: points anywhere along them are visible
+    _, dirs, _ = cam.pixel_rays()
+    miss = (hits.face_id < 0).ravel()
+    far = cam.center + dirs[miss][::37] * 3.0
+    assert visible_points(scene, far, cam).all()
+
+
+def test_points_outside_the_image_or_behind_are_not_visible(point_scene):
+    scene, cam, hits = point_scene
+    behind = cam.center - 2.0 * cam.R[2]                  # on the optical axis, behind the camera
+    beside = cam.center + 2.0 * cam.R[2] + 50.0 * cam.R[0]  # far outside the image to the right
+    nan = np.array([np.nan, 0.0, 0.0])
+    res = visible_points(scene, np.stack([behind, beside, nan, cam.center]), cam)
+    assert not res.any()
+    assert visible_points(scene, np.zeros((0, 3)), cam).shape == (0,)
+
+
+# ------------------------------------------------------------------------------------- odd meshes
+def test_degenerate_faces_are_counted_and_never_seen(tmp_path):
+    mesh = demo.demo_mesh()
+    faces = np.vstack([mesh.faces, [[0, 0, 1], [5, 6, 5]]])  # two zero-area faces appended
+    cams = [demo.scaled_camera(c, 0.25) for c in demo.demo_cameras()[:2]]
+    summary = run_batch((mesh.vertices, faces), cams, tmp_path, BatchOptions(progress=False))
+    assert summary["mesh"]["degenerate_faces"] == 2
+    assert all(v["degenerate_faces_skipped"] == 2 for v in summary["views"])
+    unseen = np.loadtxt(tmp_path / "unseen_faces.txt", dtype=int)
+    assert {len(faces) - 2, len(faces) - 1} <= set(unseen.tolist())
+
+
+def test_mesh_outside_every_view_gives_empty_valid_outputs(tmp_path):
+    cams = [demo.scaled_camera(c, 0.1) for c in demo.demo_cameras()[:2]]
+    far = trimesh.creation.box().apply_translation([0, 0, -1000.0])  # far below the ground, out of view
+    summary = run_batch(far, cams, tmp_path, BatchOptions(progress=False))
+    assert all(v["pixels_hit"] == 0 and v["visible_faces"] == 0 for v in summary["views"])
+    assert summary["across_views"]["faces_seen"] == 0
+    assert sp.load_npz(tmp_path / "visibility.npz").nnz == 0
+    assert len(trimesh.load(tmp_path / "visible_mesh.ply", process=False, force="mesh").faces) == 0
+    assert len((tmp_path / "unseen_faces.txt").read_text().split()) == 12

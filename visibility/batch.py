@@ -1,0 +1,523 @@
+"""Many views of one mesh: scheduling (in process, a process pool, Dask), resume, across-view outputs.
+
+``run_batch`` casts every view of a calibration against one scene and writes, in ``out_dir``:
+
+- per view, in ``out_dir/<view>/`` (``visibility.outputs.safe_view_names``): ``mask.png``, ``hits.npz``,
+  ``visible_faces.txt``, ``overlay.png``, then ``done.json`` last;
+- across views: ``visibility.npz`` (CSR face x view pixel counts, ``scipy.sparse.load_npz`` reads it),
+  ``views.json`` (view names in column order), ``best_view.npz`` (per face: best view, its pixel count and
+  viewing angle), ``visible_mesh.ply``, ``unseen_faces.txt``, and ``summary.json``.
+
+Scheduling. The scene is built once per process. ``workers=1`` casts in this process (the engine's numba
+kernels already use every core); ``workers=N`` runs a pool of N spawned processes, the mesh sent to each
+once (pool initializer), each with ``cores // N`` numba threads; ``dask="local:N"`` or a scheduler address
+runs each view as a Dask task, the mesh scattered to every worker once. Workers write their views'
+files themselves, so on a remote cluster ``out_dir`` must be on a file system the workers share.
+
+Resume. Each view has an input hash (``view_hash``: mesh geometry, camera parameters, view name, options,
+the photo's bytes). A view is skipped when its ``done.json`` holds that hash and every file it lists has
+its recorded size; anything else is cleared and computed again. ``done.json`` is written after every
+other file of its view, each of which is written atomically, so a killed run never leaves a view that
+looks finished. Across-view files are rebuilt from the per-view files at the end of every run.
+
+Determinism. Every output except the timings in ``done.json`` and ``summary.json`` is a function of the
+inputs alone: a resumed run, a pool run and a Dask run write the same bytes as one uninterrupted run.
+
+Viewing angle of face f in view j: the angle between f's normal (right-hand rule on its vertex order) and
+the direction from f's centroid to camera j's centre, in degrees; above 90 when the view sees the back.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+from . import outputs
+from .mesh import Mesh, load_mesh
+from .scene import BACKFACE_MODES, Scene
+
+#: Bumped whenever a per-view file changes form, so resumed runs never mix old and new files.
+OUTPUT_FORMAT = 1
+
+ACROSS_VIEW_FILES = ("visibility.npz", "views.json", "best_view.npz", "visible_mesh.ply", "unseen_faces.txt")
+SUMMARY_NAME = "summary.json"
+
+
+# ------------------------------------------------------------------------------------------- inputs
+class BatchError(ValueError):
+    """Bad batch input that is no file's fault alone: an unknown view name, a bad ``--dask`` address.
+
+    ``about`` is ``"views"`` when the calibration is the file to name, else ``None``.
+    """
+
+    def __init__(self, message: str, about: str | None = None):
+        self.about = about
+        super().__init__(message)
+
+
+@dataclass
+class View:
+    """One view of a batch.
+
+    Attributes
+    ----------
+    index : int
+        Column of this view in ``visibility.npz``.
+    name : str
+        Directory name (safe, unique).
+    source_name : str or None
+        The name the calibration gave (image name).
+    camera : calib.Camera
+    photo : str or None
+        Photo file for the overlay, when ``--images`` holds one.
+    hash : str
+        Input hash (``view_hash``), filled by ``run_batch``.
+    """
+
+    index: int
+    name: str
+    source_name: str | None
+    camera: object
+    photo: str | None = None
+    hash: str = ""
+
+
+@dataclass
+class BatchOptions:
+    backface: str = "count"
+    images: str | None = None
+    min_pixels: int = 1
+    max_angle_deg: float = 180.0
+    workers: int = 1
+    dask: str | None = None
+    progress: bool = True
+    extra: dict = field(default_factory=dict)  # recorded in summary.json only
+
+
+def mesh_hash(mesh: Mesh) -> str:
+    """sha256 of the geometry as loaded (vertices float64, faces int32), independent of the file format."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int32).tobytes())
+    return h.hexdigest()
+
+
+def camera_record(camera) -> dict:
+    """The camera's parameters as JSON (floats exact through ``repr``)."""
+    return {"model": camera.model, "width": camera.width, "height": camera.height,
+            "K": camera.K.tolist(), "dist": camera.dist.tolist(), "R": camera.R.tolist(), "t": camera.t.tolist()}
+
+
+def _file_sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def view_hash(mesh_sha: str, view: View, backface: str) -> str:
+    """Input hash of one view: everything its files depend on."""
+    h = hashlib.sha256()
+    h.update(json.dumps({
+        "format": OUTPUT_FORMAT, "mesh": mesh_sha, "name": view.name, "backface": backface,
+        "camera": {k: np.asarray(v).tobytes().hex() if k in ("K", "dist", "R", "t") else v
+                   for k, v in camera_record(view.camera).items()},
+        "photo": _file_sha256(view.photo) if view.photo else None,
+    }, sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def make_views(cameras, select=None, images=None) -> list[View]:
+    """Views of a calibration: safe names over all cameras (so a selection keeps the full run's names),
+    then the selection (by calibration name or safe name), then the photo of each.
+
+    Raises
+    ------
+    BatchError
+        A selected name that is no view (the message lists some that are).
+    """
+    names = outputs.safe_view_names([c.name for c in cameras])
+    views = [View(i, n, c.name, c) for i, (n, c) in enumerate(zip(names, cameras))]
+    if select:
+        by_name = {}
+        for v in views:
+            by_name.setdefault(v.name, v)
+            if v.source_name is not None:
+                by_name.setdefault(v.source_name, v)
+        missing = [s for s in select if s not in by_name]
+        if missing:
+            known = ", ".join(v.name for v in views[:8]) + (" ..." if len(views) > 8 else "")
+            raise BatchError(f"no view named {missing[0]!r} (views: {known})", about="views")
+        chosen, seen = [], set()
+        for s in select:
+            v = by_name[s]
+            if v.name not in seen:
+                seen.add(v.name)
+                chosen.append(v)
+        views = [View(i, v.name, v.source_name, v.camera) for i, v in enumerate(chosen)]
+    for v in views:
+        path = outputs.find_photo(images, v.source_name or v.name)
+        v.photo = str(path.resolve()) if path is not None else None
+    return views
+
+
+# ----------------------------------------------------------------------------------------- one view
+def _set_threads(threads: int | None) -> None:
+    if threads:
+        import numba
+
+        numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+
+
+def _timing_stats(stats: dict) -> tuple[dict, dict]:
+    """Split the engine's stats into timings (keys ending in ``_s``) and the rest."""
+    timings = {k: float(v) for k, v in stats.items() if k.endswith("_s")}
+    rest = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in stats.items() if not k.endswith("_s")}
+    return timings, rest
+
+
+def process_view(scene: Scene, view: View, out_dir, backface: str) -> dict:
+    """Cast one view, write its files and then its done-marker; return the marker and the face counts."""
+    view_dir = Path(out_dir) / view.name
+    view_dir.mkdir(parents=True, exist_ok=True)
+    outputs.clear_view(view_dir)
+    t0 = time.perf_counter()
+    hits = scene.cast(view.camera, backface)
+    t1 = time.perf_counter()
+    photo, warning = None, None
+    if view.photo:
+        photo, problem = outputs.load_photo(view.photo, view.camera.width, view.camera.height)
+        if problem:
+            warning = f"{view.photo}: {problem}; overlay drawn over the shaded render"
+    files = outputs.write_view(view_dir, hits, view.camera, scene.mesh.vertices, scene.mesh.faces, photo)
+    t2 = time.perf_counter()
+    engine_timings, engine_stats = _timing_stats(hits.stats)
+    done = {
+        "format": OUTPUT_FORMAT, "hash": view.hash, "name": view.name, "source_name": view.source_name,
+        "files": files,
+        "pixels_hit": int(np.count_nonzero(hits.face_id >= 0)), "visible_faces": int(len(hits.visible_faces)),
+        "engine_path": engine_stats.pop("path", None),
+        "degenerate_faces_skipped": int(engine_stats.pop("degenerate_faces", scene.mesh.n_degenerate)),
+        "photo": os.path.basename(view.photo) if photo is not None else None,
+        "engine": engine_stats,
+        "timings": {"cast_s": t1 - t0, "write_s": t2 - t1, "total_s": t2 - t0, "engine": engine_timings},
+    }
+    outputs.write_json_atomic(view_dir / outputs.DONE_NAME, done)
+    return {"done": done, "faces": hits.visible_faces, "counts": hits.pixel_count, "warning": warning}
+
+
+def finished_view(out_dir, view: View) -> dict | None:
+    """The done-marker of ``view`` when the view is complete and its hash matches, else None."""
+    view_dir = Path(out_dir) / view.name
+    done = outputs.read_done(view_dir)
+    if done is None or done.get("hash") != view.hash or done.get("format") != OUTPUT_FORMAT:
+        return None
+    outputs.remove_stale_temporaries(view_dir)
+    return done
+
+
+def view_face_counts(out_dir, view: View, n_faces: int) -> tuple[np.ndarray, np.ndarray]:
+    """Visible faces and their pixel counts of a finished view, from its ``hits.npz``."""
+    with np.load(Path(out_dir) / view.name / "hits.npz") as z:
+        fid = z["face_id"].ravel()
+    counts = np.bincount(fid[fid >= 0], minlength=n_faces)
+    faces = np.flatnonzero(counts)
+    return faces.astype(np.int64), counts[faces].astype(np.int64)
+
+
+# ------------------------------------------------------------------------------------ process pool
+_WORKER: dict = {}
+
+
+def _pool_init(mesh: Mesh, threads: int | None) -> None:
+    _WORKER["scene"] = Scene(mesh)
+    _WORKER["threads"] = threads
+
+
+def _pool_task(view: View, out_dir: str, backface: str) -> dict:
+    _set_threads(_WORKER["threads"])
+    return process_view(_WORKER["scene"], view, out_dir, backface)
+
+
+# -------------------------------------------------------------------------------------------- dask
+_DASK_SCENES: dict = {}
+
+#: Give up connecting to a ``--dask ADDRESS`` scheduler after this long.
+DASK_CONNECT_TIMEOUT = "15s"
+
+
+def _dask_task(mesh: Mesh, mesh_sha: str, view: View, out_dir: str, backface: str, threads) -> dict:
+    """One view on a Dask worker. The scattered mesh arrives once per worker; its Scene is kept here."""
+    scene = _DASK_SCENES.get(mesh_sha)
+    if scene is None:
+        _DASK_SCENES.clear()
+        scene = _DASK_SCENES[mesh_sha] = Scene(mesh)
+    _set_threads(threads)
+    return process_view(scene, view, out_dir, backface)
+
+
+def _dask_client(address: str):
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise BatchError("--dask needs dask.distributed: pip install 'visibility[dask]'") from None
+    if address.startswith("local:"):
+        try:
+            n = int(address.split(":", 1)[1])
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise BatchError(f"--dask local:N needs a worker count N >= 1, got {address!r}")
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+        threads = max(1, (os.cpu_count() or 1) // n)
+        return Client(cluster), cluster, threads
+    try:
+        return Client(address, timeout=DASK_CONNECT_TIMEOUT), None, None
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise BatchError(f"--dask: cannot connect to a scheduler at {address!r} ({type(exc).__name__}: "
+                         f"{' '.join(str(exc).split())[:200]})") from None
+
+
+# --------------------------------------------------------------------------------------- scheduling
+def _progress(total: int, initial: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="view", desc="views", file=sys.stderr,
+                disable=not enabled, dynamic_ncols=True, smoothing=0.1)
+
+
+def _run_views(scene: Scene, mesh_sha: str, todo: list[View], out_dir: Path, opts: BatchOptions, bar) -> dict:
+    """Compute ``todo``; return view index -> result of ``process_view``."""
+    results: dict = {}
+
+    def take(view, res):
+        # int32 halves what is held until the matrix is built (face ids and counts both fit)
+        res["faces"] = np.asarray(res["faces"], dtype=np.int32)
+        res["counts"] = np.asarray(res["counts"], dtype=np.int32)
+        results[view.index] = res
+        if res.get("warning"):
+            bar.write(f"visibility: warning: {res['warning']}", file=sys.stderr)
+        bar.update(1)
+
+    if not todo:
+        return results
+    if opts.dask:
+        client, cluster, threads = _dask_client(opts.dask)
+        try:
+            from dask.distributed import as_completed as dask_completed
+
+            mesh_future = client.scatter(scene.mesh, broadcast=True, hash=False)
+            futures = {client.submit(_dask_task, mesh_future, mesh_sha, v, str(out_dir), opts.backface, threads,
+                                     key=f"visibility-view-{v.hash[:16]}-{v.index}", pure=False): v for v in todo}
+            for fut in dask_completed(futures):
+                take(futures[fut], fut.result())
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    elif opts.workers > 1:
+        import multiprocessing
+
+        threads = max(1, (os.cpu_count() or 1) // opts.workers)
+        with ProcessPoolExecutor(max_workers=opts.workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_pool_init, initargs=(scene.mesh, threads)) as pool:
+            futures = {pool.submit(_pool_task, v, str(out_dir), opts.backface): v for v in todo}
+            try:
+                for fut in as_completed(futures):
+                    take(futures[fut], fut.result())
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                raise
+    else:
+        for v in todo:
+            take(v, process_view(scene, v, out_dir, opts.backface))
+    return results
+
+
+# ------------------------------------------------------------------------------------- across views
+def viewing_angles_deg(vertices: np.ndarray, faces: np.ndarray, face_idx: np.ndarray,
+                       centers: np.ndarray) -> np.ndarray:
+    """(N,) float64 viewing angle in degrees of faces ``face_idx`` from camera centres ``centers`` (N, 3).
+
+    The angle between the face normal and the direction from the face centroid to the camera centre.
+    """
+    tri = vertices[faces[face_idx]]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    to_cam = centers - tri.mean(axis=1)
+    denom = np.linalg.norm(normal, axis=1) * np.linalg.norm(to_cam, axis=1)
+    cos = np.einsum("ij,ij->i", normal, to_cam) / np.where(denom > 0, denom, 1.0)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def across_views(mesh: Mesh, views: list[View], columns: list, min_pixels: int = 1,
+                 max_angle_deg: float = 180.0) -> dict:
+    """The face x view matrix and per-face best views.
+
+    Parameters
+    ----------
+    columns : list of (faces (k,) int, counts (k,) int)
+        Per view, in ``views`` order: the faces it sees (ascending) and their pixel counts.
+    min_pixels, max_angle_deg
+        A view counts as seeing a face only with at least ``min_pixels`` pixels of it and a viewing angle of
+        at most ``max_angle_deg``; these thresholds apply to the best view, ``visible_mesh.ply`` and
+        ``unseen_faces.txt``, not to the matrix, which holds every count.
+
+    Returns
+    -------
+    dict
+        ``matrix`` (F, V) CSR int32, ``best_view`` (F,) int32 (-1 when none), ``best_pixels`` (F,) int32,
+        ``best_angle_deg`` (F,) float32 (NaN when none), ``seen`` (F,) bool.
+    """
+    import scipy.sparse as sp
+
+    F, V = mesh.n_faces, len(views)
+    rows = np.concatenate([np.zeros(0, np.int64)] + [c[0] for c in columns]).astype(np.int64)
+    cols = np.repeat(np.arange(V, dtype=np.int64), [len(c[0]) for c in columns]) if columns \
+        else np.zeros(0, np.int64)
+    data = np.concatenate([np.zeros(0, np.int32)] + [c[1] for c in columns]).astype(np.int32)
+    matrix = sp.csr_matrix((data, (rows, cols)), shape=(F, V), dtype=np.int32)
+    matrix.sort_indices()
+    row = np.repeat(np.arange(F, dtype=np.int64), np.diff(matrix.indptr))
+    col = matrix.indices.astype(np.int64)
+    count = matrix.data
+    centers = np.array([v.camera.center for v in views]).reshape(-1, 3)
+    angle = viewing_angles_deg(mesh.vertices, mesh.faces, row, centers[col]) if len(row) else np.zeros(0)
+    ok = (count >= min_pixels) & (angle <= max_angle_deg)
+    r, c, n, a = row[ok], col[ok], count[ok], angle[ok]
+    order = np.lexsort((c, a, -n.astype(np.int64), r))  # by face, most pixels, smallest angle, first view
+    r, c, n, a = r[order], c[order], n[order], a[order]
+    first = np.ones(len(r), bool)
+    first[1:] = r[1:] != r[:-1]
+    best_view = np.full(F, -1, np.int32)
+    best_pixels = np.zeros(F, np.int32)
+    best_angle = np.full(F, np.nan, np.float32)
+    best_view[r[first]] = c[first]
+    best_pixels[r[first]] = n[first]
+    best_angle[r[first]] = a[first]
+    return {"matrix": matrix, "best_view": best_view, "best_pixels": best_pixels, "best_angle_deg": best_angle,
+            "seen": best_view >= 0}
+
+
+def visible_mesh_ply(mesh: Mesh, seen: np.ndarray) -> bytes:
+    """PLY (trimesh export, float32 vertices) of the faces in ``seen``, unreferenced vertices dropped, with a
+    per-face ``face_id`` property holding each face's index in the input mesh."""
+    import trimesh
+
+    idx = np.flatnonzero(seen)
+    faces = mesh.faces[idx]
+    used, inverse = np.unique(faces, return_inverse=True)
+    tm = trimesh.Trimesh(mesh.vertices[used], inverse.reshape(-1, 3), process=False)
+    tm.face_attributes["face_id"] = idx.astype(np.int32)
+    return tm.export(file_type="ply")
+
+
+def write_across_views(out_dir: Path, mesh: Mesh, views: list[View], result: dict) -> None:
+    outputs.write_bytes_atomic(out_dir / "visibility.npz", outputs.sparse_npz_bytes(result["matrix"]))
+    outputs.write_text_atomic(out_dir / "views.json", json.dumps([v.name for v in views], indent=1) + "\n")
+    outputs.write_bytes_atomic(out_dir / "best_view.npz", outputs.npz_bytes({
+        "view": result["best_view"], "pixels": result["best_pixels"], "angle_deg": result["best_angle_deg"]}))
+    outputs.write_bytes_atomic(out_dir / "visible_mesh.ply", visible_mesh_ply(mesh, result["seen"]))
+    outputs.write_text_atomic(out_dir / "unseen_faces.txt",
+                              "".join(f"{i}\n" for i in np.flatnonzero(~result["seen"])))
+
+
+# ------------------------------------------------------------------------------------------ the batch
+def run_batch(mesh, cameras, out_dir, options: BatchOptions | None = None, select=None,
+              mesh_source: str | None = None, calib_source: str | None = None) -> dict:
+    """Cast every view of ``cameras`` against ``mesh`` and write per-view and across-view outputs.
+
+    Parameters
+    ----------
+    mesh : Mesh, trimesh.Trimesh, (vertices, faces) or path
+    cameras : list of calib.Camera
+    out_dir : str or Path
+        Created if missing. Views already finished there with the same inputs are skipped.
+    options : BatchOptions
+    select : list of str, optional
+        View names (calibration names or directory names) to run; all when omitted.
+
+    Returns
+    -------
+    dict
+        What ``summary.json`` holds.
+    """
+    opts = options or BatchOptions()
+    if opts.backface not in BACKFACE_MODES:
+        raise BatchError(f"backface must be one of {BACKFACE_MODES}, got {opts.backface!r}")
+    if opts.workers < 1:
+        raise BatchError(f"workers must be >= 1, got {opts.workers}")
+    t_start = time.perf_counter()
+    mesh = load_mesh(mesh)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = out_dir.resolve()  # workers (pool, Dask) may not share this process's working directory
+    outputs.remove_stale_temporaries(out_dir)
+    scene = Scene(mesh, opts.backface)
+    sha = mesh_hash(mesh)
+    views = make_views(cameras, select, opts.images)
+    for v in views:
+        v.hash = view_hash(sha, v, opts.backface)
+
+    dones: dict = {}
+    for v in views:
+        done = finished_view(out_dir, v)
+        if done is not None:
+            dones[v.index] = done
+    todo = [v for v in views if v.index not in dones]
+    bar = _progress(len(views), len(dones), opts.progress)
+    try:
+        results = _run_views(scene, sha, todo, out_dir, opts, bar)
+    finally:
+        bar.close()
+    t_views = time.perf_counter()
+
+    columns, entries = [], []
+    for v in views:
+        if v.index in results:
+            res = results[v.index]
+            done, faces, counts, resumed = res["done"], res["faces"], res["counts"], False
+        else:
+            done = dones[v.index]
+            faces, counts = view_face_counts(out_dir, v, mesh.n_faces)
+            resumed = True
+        columns.append((np.asarray(faces), np.asarray(counts)))
+        entry = {k: done[k] for k in ("name", "source_name", "hash", "pixels_hit", "visible_faces", "engine_path",
+                                      "degenerate_faces_skipped", "photo", "engine", "timings")}
+        entry.update(column=v.index, width=v.camera.width, height=v.camera.height, resumed=resumed)
+        entries.append(entry)
+
+    result = across_views(mesh, views, columns, opts.min_pixels, opts.max_angle_deg)
+    write_across_views(out_dir, mesh, views, result)
+    t_end = time.perf_counter()
+
+    summary = {
+        "format": OUTPUT_FORMAT,
+        "mesh": {"source": mesh_source or mesh.source, "sha256": sha, "faces": mesh.n_faces,
+                 "vertices": int(len(mesh.vertices)), "degenerate_faces": mesh.n_degenerate},
+        "calibration": {"source": calib_source, "cameras": len(cameras)},
+        "options": {"backface": opts.backface, "images": opts.images, "min_pixels": opts.min_pixels,
+                    "max_angle_deg": opts.max_angle_deg, **opts.extra},
+        "views": entries,
+        "across_views": {
+            "views": len(views), "faces": mesh.n_faces, "faces_seen": int(result["seen"].sum()),
+            "faces_unseen": int((~result["seen"]).sum()), "matrix_nonzeros": int(result["matrix"].nnz),
+            "faces_hit_by_any_view": int(np.count_nonzero(np.diff(result["matrix"].indptr))),
+        },
+        "run": {"workers": opts.workers, "dask": opts.dask, "views_computed": len(results),
+                "views_resumed": len(dones), "views_s": t_views - t_start, "across_views_s": t_end - t_views,
+                "total_s": t_end - t_start,
+                "views_per_s": (len(results) / (t_views - t_start)) if results else None},
+    }
+    outputs.write_json_atomic(out_dir / SUMMARY_NAME, summary)
+    return summary
