@@ -1,0 +1,601 @@
+"""The BVH path (``visibility.accel.bvh``) against its oracles.
+
+Three oracles, from strictest to loosest:
+
+1. ``brute_kernel`` (below): every ray against every face with the engine's own kernel
+   (``mt.intersect``, same ``vertex - origin`` inputs) and the same closest-hit rule. The BVH only
+   chooses which faces to test, so it must agree **bit for bit**: face id, t, u, v.
+2. The tile path (``tiles.cast_camera``) for rays from one camera centre: bit for bit as well.
+3. ``reference.closest_hits`` (float64 plain Möller–Trumbore, no watertight fallback): the face id is
+   the same except at ties, where both t agree to ``TIE_REL``; t agrees to ``T_REL``. Where a ray
+   passes exactly through a shared edge or vertex the plain test may leak (miss both faces) while the
+   engine's watertight test hits: those rays are allowed to differ from the reference only if the
+   engine's hit is confirmed by oracle 1 and lies within ``EDGE_BAND_CHECK`` of the face's boundary.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numba import njit, prange
+
+from visibility.accel import bvh as bvh_mod
+from visibility.accel import tiles
+from visibility.accel.bvh import BVH
+from visibility.kernels.mt import intersect
+from visibility.kernels.reference import closest_hits
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# the reference's float64 NaN for rays parallel to a face (0/0) is expected and masked by its own test
+pytestmark = pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+
+#: t of two paths computing the same hit with different (but valid) roundings: relative agreement.
+T_REL = 1e-12
+#: Equal-distance hits on different faces (a ray through a shared edge or vertex).
+TIE_REL = 1e-12
+#: A hit the reference misses must lie this close (barycentric) to the face's boundary: the plain
+#: M-T leak at shared edges, which the watertight fallback closes.
+EDGE_BAND_CHECK = 1e-7
+#: Georeferenced offset of the tests' "survey" scenes (easting, northing, height).
+GEO_OFFSET = np.array([5e5, 5e6, 100.0])
+
+
+# ---------------------------------------------------------------------------------------------------
+# Oracles and helpers
+# ---------------------------------------------------------------------------------------------------
+
+@njit(cache=True, parallel=True)
+def brute_kernel(vertices, faces, face_ok, origins, dirs, ok, cull_back):
+    """Every ray against every face with ``mt.intersect`` and the engine's closest-hit rule."""
+    n = origins.shape[0]
+    out_f = np.full(n, -1, np.int32)
+    out_t = np.full(n, np.inf)
+    out_u = np.zeros(n)
+    out_v = np.zeros(n)
+    for r in prange(n):
+        if not ok[r]:
+            continue
+        ox, oy, oz = origins[r, 0], origins[r, 1], origins[r, 2]
+        dx, dy, dz = dirs[r, 0], dirs[r, 1], dirs[r, 2]
+        best_t = np.inf
+        best_f = -1
+        bu = 0.0
+        bv = 0.0
+        for f in range(faces.shape[0]):
+            if not face_ok[f]:
+                continue
+            a = faces[f, 0]
+            b = faces[f, 1]
+            c = faces[f, 2]
+            t, u, v = intersect(vertices[a, 0] - ox, vertices[a, 1] - oy, vertices[a, 2] - oz,
+                                vertices[b, 0] - ox, vertices[b, 1] - oy, vertices[b, 2] - oz,
+                                vertices[c, 0] - ox, vertices[c, 1] - oy, vertices[c, 2] - oz,
+                                dx, dy, dz, cull_back)
+            if t < best_t or (t == best_t and t < np.inf and f < best_f):
+                best_t = t
+                best_f = f
+                bu = u
+                bv = v
+        if best_f >= 0:
+            out_f[r] = best_f
+            out_t[r] = best_t
+            out_u[r] = bu
+            out_v[r] = bv
+    return out_f, out_t, out_u, out_v
+
+
+def unit(x):
+    x = np.asarray(x, dtype=np.float64)
+    return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
+
+def cast(vertices, faces, origins, dirs, cull_back=False, face_ok=None, ok=None):
+    face_ok = np.ones(len(faces), bool) if face_ok is None else face_ok
+    ok = np.ones(len(origins), bool) if ok is None else ok
+    return BVH(vertices, faces, face_ok).cast(origins, dirs, ok, cull_back)
+
+
+def assert_same_as_kernel(vertices, faces, origins, dirs, cull_back=False, face_ok=None, ok=None):
+    """Oracle 1: bit-for-bit agreement. Returns the BVH result."""
+    face_ok = np.ones(len(faces), bool) if face_ok is None else face_ok
+    ok = np.ones(len(origins), bool) if ok is None else ok
+    got = cast(vertices, faces, origins, dirs, cull_back, face_ok, ok)
+    want = brute_kernel(np.ascontiguousarray(vertices, np.float64), np.ascontiguousarray(faces, np.int32),
+                        face_ok, np.ascontiguousarray(origins, np.float64), np.ascontiguousarray(dirs, np.float64),
+                        ok, cull_back)
+    for name, g, w in zip(("face_id", "t", "u", "v"), got, want):
+        bad = ~((g == w) | (np.isnan(g) & np.isnan(w)))
+        assert not bad.any(), (f"{name} differs from the brute-force kernel on {bad.sum()} of {len(g)} rays, "
+                               f"first at ray {np.flatnonzero(bad)[0]}: {g[bad][:3]} vs {w[bad][:3]}")
+    return got
+
+
+def barycentric_distance_to_boundary(vertices, faces, face_id, origins, dirs, t):
+    """For hit rays: the smallest barycentric coordinate of the hit point (negative: outside)."""
+    tri = vertices[faces[face_id]]
+    p = origins + dirs * t[:, None]
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    e1, e2, ep = b - a, c - a, p - a
+    d11 = np.einsum("ij,ij->i", e1, e1)
+    d12 = np.einsum("ij,ij->i", e1, e2)
+    d22 = np.einsum("ij,ij->i", e2, e2)
+    dp1 = np.einsum("ij,ij->i", ep, e1)
+    dp2 = np.einsum("ij,ij->i", ep, e2)
+    den = d11 * d22 - d12 * d12
+    u = (d22 * dp1 - d12 * dp2) / den
+    v = (d11 * dp2 - d12 * dp1) / den
+    return np.minimum(np.minimum(u, v), 1.0 - u - v)
+
+
+def assert_agrees_with_reference(vertices, faces, origins, dirs, cull_back=False):
+    """Oracle 3 (and 1) with the documented tolerances. Returns the counts of (ties, edge differences)."""
+    got_f, got_t, _, _ = assert_same_as_kernel(vertices, faces, origins, dirs, cull_back)
+    ref = closest_hits(origins, dirs, vertices, faces, cull_back)
+    with np.errstate(invalid="ignore"):
+        rel = np.abs(got_t - ref.t) / np.abs(ref.t)
+    same = got_f == ref.face_id
+    hit_same = same & (got_f >= 0)
+    assert np.all(rel[hit_same] <= T_REL), f"t differs on the same face: max rel {rel[hit_same].max():.3g}"
+    both = (got_f >= 0) & (ref.face_id >= 0)
+    tie = ~same & both & (rel <= TIE_REL)
+    # Any other difference is a ray through an edge or vertex decided differently by the plain test
+    # (which may leak between two faces, or accept a ray on an open boundary the watertight test rejects):
+    # the nearer of the two hits must lie on its face's boundary.
+    edge = ~same & ~tie
+    if edge.any():
+        engine_nearer = edge & (got_f >= 0) & ((ref.face_id < 0) | (got_t < ref.t))
+        ref_nearer = edge & ~engine_nearer
+        for sel, f, t, who in ((engine_nearer, got_f, got_t, "BVH"), (ref_nearer, ref.face_id, ref.t, "reference")):
+            if sel.any():
+                w = barycentric_distance_to_boundary(vertices, faces, f[sel], origins[sel], dirs[sel], t[sel])
+                assert np.all(np.abs(w) <= EDGE_BAND_CHECK), (
+                    f"{sel.sum()} rays: the {who} hits nearer away from any edge (barycentric margin {w})")
+    return int(tie.sum()), int(edge.sum())
+
+
+def ico_and_boxes(offset=np.zeros(3), scale=1.0):
+    """A unit icosphere and two boxes (one axis-aligned, one touching the sphere's bounding box)."""
+    parts = [trimesh.creation.icosphere(2)]
+    b = trimesh.creation.box(extents=(0.5, 0.5, 0.5))
+    b.apply_translation((0.3, 0.2, -1.4))
+    parts.append(b)
+    b = trimesh.creation.box(extents=(0.25, 1.0, 0.25))
+    b.apply_translation((1.125, 0.0, 0.0))  # its -x face lies in the sphere box's +x plane
+    parts.append(b)
+    m = trimesh.util.concatenate(parts)
+    return np.asarray(m.vertices, np.float64) * scale + offset, np.asarray(m.faces, np.int32)
+
+
+def box_mesh(lo, hi):
+    b = trimesh.creation.box(bounds=np.array([lo, hi], dtype=np.float64))
+    return np.asarray(b.vertices, np.float64), np.asarray(b.faces, np.int32)
+
+
+def hard_rays(vertices, faces, rng, n_random=400):
+    """Random rays from outside and inside, rays with zero and axis-aligned directions, rays aimed at
+    vertices, edge midpoints and box faces exactly. Directions are unit."""
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    centre, size = 0.5 * (lo + hi), float((hi - lo).max())
+    o, d = [], []
+    # outside, towards random points of the box
+    oo = centre + unit(rng.normal(size=(n_random, 3))) * 2.0 * size
+    o.append(oo)
+    d.append(unit(lo + rng.random((n_random, 3)) * (hi - lo) - oo))
+    # from inside, random directions
+    o.append(centre + (rng.random((n_random // 2, 3)) - 0.5) * 0.3 * size)
+    d.append(unit(rng.normal(size=(n_random // 2, 3))))
+    # axis-aligned rays (one or two zero components), both signs
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            k = 20
+            oa = lo + rng.random((k, 3)) * (hi - lo)
+            oa[:, axis] = centre[axis] - sign * 2.0 * size
+            da = np.zeros((k, 3))
+            da[:, axis] = sign
+            o.append(oa)
+            d.append(da)
+    # one zero component
+    dz = unit(rng.normal(size=(60, 3)))
+    dz[np.arange(60), rng.integers(0, 3, 60)] = 0.0
+    o.append(centre - unit(dz) * 2.0 * size + rng.normal(size=(60, 3)) * 0.05 * size)
+    d.append(unit(dz))
+    # aimed exactly at vertices and edge midpoints, from outside
+    for targets in (vertices[rng.integers(0, len(vertices), 80)],
+                    vertices[faces[rng.integers(0, len(faces), 80)]][:, :2].mean(axis=1)):
+        ot = centre + unit(rng.normal(size=(len(targets), 3))) * 2.0 * size
+        o.append(ot)
+        d.append(unit(targets - ot))
+    # axis-aligned rays exactly along the bounding-box faces and edges (origin on the plane, zero component)
+    k = 20
+    for axis in range(3):
+        on = lo + rng.random((k, 3)) * (hi - lo)
+        on[:, axis] = lo[axis] if axis != 1 else hi[axis]
+        other = (axis + 1) % 3
+        on[:, other] = centre[other] - 2.0 * size
+        dd = np.zeros((k, 3))
+        dd[:, other] = 1.0
+        o.append(on)
+        d.append(dd)
+    return np.concatenate(o), np.concatenate(d)
+
+
+def load_rays_module():
+    """``calib.rays``; loaded from its file if the ``calib`` package does not import (it is being edited)."""
+    try:
+        from calib import rays
+    except Exception:  # pragma: no cover - depends on the state of calib/
+        spec = importlib.util.spec_from_file_location("_calib_rays_for_bvh_tests", ROOT / "calib" / "rays.py")
+        rays = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(rays)
+    return rays
+
+
+def camera_rays(W, H, K, R):
+    """Unit world rays of every pixel centre, the way the tile path makes them (``calib.rays``)."""
+    rays = load_rays_module()
+    try:
+        xy = rays.grid_normalized(W, H, K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2])
+        cam, world = rays.rays_from_normalized(xy, R)
+    except Exception:  # a stale numba cache of a file loaded under another module name: compile afresh
+        grid = njit(parallel=True)(rays.grid_normalized.py_func)
+        to_rays = njit(parallel=True)(rays.rays_from_normalized.py_func)
+        xy = grid(W, H, K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2])
+        cam, world = to_rays(xy, R)
+    return xy, cam, world
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0)):
+    """World-to-camera rotation (rows x, y, z; z forward, y down) of a camera at ``eye`` facing ``target``."""
+    z = unit(np.asarray(target, float) - np.asarray(eye, float))
+    x = unit(np.cross(z, -np.asarray(up, float)))
+    y = np.cross(z, x)
+    return np.stack([x, y, z])
+
+
+# ---------------------------------------------------------------------------------------------------
+# Oracle 3 (with 1): small scenes, hard rays, georeferenced offsets
+# ---------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("offset", [np.zeros(3), GEO_OFFSET], ids=["origin", "georeferenced"])
+@pytest.mark.parametrize("cull_back", [False, True], ids=["count", "cull"])
+def test_small_scene_agrees_with_reference(offset, cull_back):
+    V, F = ico_and_boxes(offset)
+    rng = np.random.default_rng(7)
+    o, d = hard_rays(V, F, rng)
+    assert_agrees_with_reference(V, F, o, d, cull_back)
+
+
+@pytest.mark.parametrize("offset", [np.zeros(3), GEO_OFFSET], ids=["origin", "georeferenced"])
+def test_rays_exactly_on_box_faces_hit(offset):
+    """A unit cube hit at its faces, edges and corners by axis-aligned rays and rays lying in a face
+    plane: a conservative box test must not lose any of them (the bounding box of the cube's faces is
+    flat in one axis, and these rays meet it exactly at its boundary)."""
+    V, F = box_mesh(offset - 0.5, offset + 0.5)
+    c = offset
+    o, d = [], []
+    grid = np.array([-0.5, -0.25, 0.0, 0.25, 0.5])
+    for axis in range(3):
+        a1, a2 = (axis + 1) % 3, (axis + 2) % 3
+        for s in grid:
+            for t in grid:
+                for sign in (-1.0, 1.0):
+                    p = c.copy()
+                    p[axis] -= sign * 3.0
+                    p[a1] += s
+                    p[a2] += t
+                    dd = np.zeros(3)
+                    dd[axis] = sign
+                    o.append(p)
+                    d.append(dd)
+    o, d = np.array(o), np.array(d)
+    f, t, _, _ = assert_same_as_kernel(V, F, o, d)
+    # every ray meets the cube's near face (on its boundary too): the watertight kernel hits it
+    assert np.all(f >= 0)
+    np.testing.assert_allclose(t, 2.5, rtol=1e-12)
+    assert_agrees_with_reference(V, F, o, d)
+
+
+@pytest.mark.parametrize("name", ["cow.obj", "fandisk.obj", "suzanne.obj"])
+def test_real_mesh_agrees_with_reference(mesh_dir, name):
+    m = trimesh.load(mesh_dir / name, process=False)
+    V, F = np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int32)
+    rng = np.random.default_rng(11)
+    o, d = hard_rays(V, F, rng, n_random=300)
+    assert_agrees_with_reference(V, F, o, d)
+    assert_agrees_with_reference(V + GEO_OFFSET, F, o + GEO_OFFSET, d)
+
+
+def test_bunny_matches_kernel_brute_force(mesh_dir):
+    """70k faces, 3000 rays: every face id and t as the brute force with the same kernel."""
+    m = trimesh.load(mesh_dir / "stanford-bunny.obj", process=False)
+    V, F = np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int32)
+    o, d = hard_rays(V, F, np.random.default_rng(5), n_random=1500)
+    f, _, _, _ = assert_same_as_kernel(V, F, o, d)
+    assert (f >= 0).mean() > 0.3
+
+
+# ---------------------------------------------------------------------------------------------------
+# Property tests: log-uniform scales, large offsets
+# ---------------------------------------------------------------------------------------------------
+
+@st.composite
+def scenes(draw):
+    seed = draw(st.integers(0, 2**32 - 1))
+    log_scale = draw(st.floats(-3.0, 4.0))
+    log_offset = draw(st.floats(-3.0, 6.0))
+    rng = np.random.default_rng(seed)
+    scale = 10.0 ** log_scale
+    offset = unit(rng.normal(size=3)) * 10.0 ** log_offset
+    n_tri = int(rng.integers(1, 60))
+    # random triangles clustered around a few centres, plus a small icosphere sharing edges
+    centres = rng.normal(size=(3, 3))
+    tri = centres[rng.integers(0, 3, n_tri)][:, None, :] + rng.normal(size=(n_tri, 3, 3)) * 0.3
+    ico = trimesh.creation.icosphere(1)
+    V = np.concatenate([tri.reshape(-1, 3), np.asarray(ico.vertices) * 0.5]) * scale + offset
+    F = np.concatenate([np.arange(3 * n_tri).reshape(-1, 3), np.asarray(ico.faces) + 3 * n_tri]).astype(np.int32)
+    return V, F, rng
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(scenes(), st.booleans())
+def test_property_matches_kernel_and_reference(scene, cull_back):
+    V, F, rng = scene
+    o, d = hard_rays(V, F, rng, n_random=100)
+    assert_agrees_with_reference(V, F, o, d, cull_back)
+
+
+# ---------------------------------------------------------------------------------------------------
+# cull_back semantics
+# ---------------------------------------------------------------------------------------------------
+
+def test_cull_back_hits_only_front_faces_and_matches_reference():
+    V, F = ico_and_boxes()
+    rng = np.random.default_rng(3)
+    o, d = hard_rays(V, F, rng)
+    f_all, t_all, _, _ = cast(V, F, o, d, cull_back=False)
+    f_cull, t_cull, _, _ = cast(V, F, o, d, cull_back=True)
+    hit = f_cull >= 0
+    n = np.cross(V[F[f_cull[hit], 1]] - V[F[f_cull[hit], 0]], V[F[f_cull[hit], 2]] - V[F[f_cull[hit], 0]])
+    assert np.all(np.einsum("ij,ij->i", n, d[hit]) < 0)  # front faces only (normal towards the origin)
+    # culling never brings a hit nearer
+    assert np.all(t_cull >= t_all)
+    # rays from inside the sphere see only its back faces: culled, they leave it
+    inside = np.linalg.norm(o, axis=1) < 0.9
+    assert inside.sum() > 50
+    ref = closest_hits(o, d, V, F, cull_back=True)
+    assert np.array_equal(f_cull[inside] >= 0, ref.face_id[inside] >= 0)
+    assert_agrees_with_reference(V, F, o, d, cull_back=True)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Oracle 2: rays from one camera centre, bit for bit as the tile path
+# ---------------------------------------------------------------------------------------------------
+
+def _tile_and_bvh(V, F, eye, target, W=160, H=120, f_px=150.0, cull_back=False):
+    K = np.array([[f_px, 0.0, (W - 1) / 2], [0.0, f_px, (H - 1) / 2 + 0.25], [0.0, 0.0, 1.0]])
+    R = look_at(eye, target)
+    face_ok = np.ones(len(F), bool)
+    xy, cam, world = camera_rays(W, H, K, R)
+    n = W * H
+    tile_f, tile_t, _, _, _ = tiles.cast_camera(V - eye, F, face_ok, R, K, W, H, cull_back=cull_back)
+    scat_f, scat_t, _, _, _ = tiles.cast_camera(V - eye, F, face_ok, R, K, W, H, xy=xy, valid=np.ones(n, bool),
+                                                cull_back=cull_back)
+    f, t, _, _ = BVH(V, F, face_ok).cast(np.broadcast_to(eye, (n, 3)).copy(), world, np.ones(n, bool), cull_back)
+    return (tile_f, tile_t), (scat_f, scat_t), (f, t)
+
+
+@pytest.mark.parametrize("offset", [np.zeros(3), GEO_OFFSET], ids=["origin", "georeferenced"])
+@pytest.mark.parametrize("cull_back", [False, True], ids=["count", "cull"])
+def test_camera_rays_bitwise_equal_to_tile_path(offset, cull_back):
+    V, F = ico_and_boxes(offset)
+    eye = offset + np.array([0.3, -3.5, 0.4])
+    (tf, tt), (sf, st_), (f, t) = _tile_and_bvh(V, F, eye, offset + np.array([0.1, 0.0, -0.3]), cull_back=cull_back)
+    assert (f >= 0).mean() > 0.2
+    assert np.array_equal(f, tf) and np.array_equal(t, tt)
+    assert np.array_equal(f, sf) and np.array_equal(t, st_)
+
+
+@pytest.mark.parametrize("name", ["cow.obj", "spot.obj", "stanford-bunny.obj"])
+def test_real_mesh_camera_rays_bitwise_equal_to_tile_path(mesh_dir, name):
+    m = trimesh.load(mesh_dir / name, process=False)
+    V, F = np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int32)
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    centre, size = 0.5 * (lo + hi), float((hi - lo).max())
+    for k, direction in enumerate(([0.3, -1.0, 0.4], [-1.0, 0.2, 0.1])):
+        eye = centre + unit(direction) * 1.6 * size
+        (tf, tt), _, (f, t) = _tile_and_bvh(V, F, eye, centre, W=200, H=150, f_px=180.0)
+        assert (f >= 0).mean() > 0.05
+        assert np.array_equal(f, tf), f"{name} view {k}: {np.sum(f != tf)} face ids differ"
+        assert np.array_equal(t, tt), f"{name} view {k}: {np.sum(t != tt)} depths differ"
+
+
+# ---------------------------------------------------------------------------------------------------
+# Structure, edge cases, pinned cases
+# ---------------------------------------------------------------------------------------------------
+
+def test_structure_is_conservative_and_complete(mesh_dir):
+    """Every usable face is in exactly one leaf; every record's lane box contains everything below it
+    (float32 boxes rounded outward, compared in float64); degenerate and non-finite faces are left out."""
+    m = trimesh.load(mesh_dir / "cow.obj", process=False)
+    V, F = np.asarray(m.vertices, np.float64) + GEO_OFFSET, np.asarray(m.faces, np.int32).copy()
+    face_ok = np.ones(len(F), bool)
+    face_ok[::17] = False
+    F[5] = [0, 0, 1]  # degenerate, but marked ok: still a valid (never hit) face for the tree
+    b = BVH(V, F, face_ok)
+    assert sorted(b.prim_face.tolist()) == np.flatnonzero(face_ok).tolist()
+    assert np.array_equal(b.prim_tri, V[F[b.prim_face]].reshape(-1, 9))
+    W = bvh_mod.WIDTH
+    rec = b.records.astype(np.float64)
+    refs = b.record_refs
+    # gather, for every record lane, the primitives below it
+    seen = np.zeros(len(b.prim_face), int)
+
+    def below(r, q):
+        ref, cnt = refs[r, bvh_mod._REF + q], refs[r, bvh_mod._CNT + q]
+        if cnt > 0:
+            return list(range(ref, ref + cnt))
+        out = []
+        for qq in range(W):
+            if refs[ref, bvh_mod._CNT + qq] > 0 or refs[ref, bvh_mod._REF + qq] > 0:
+                out += below(ref, qq)
+        return out
+
+    for r in range(len(rec)):
+        for q in range(W):
+            if rec[r, q] == np.inf:  # empty lane
+                continue
+            prims = below(r, q)
+            if refs[r, bvh_mod._CNT + q] > 0:
+                seen[prims] += 1
+            pts = b.prim_tri[prims].reshape(-1, 3) - b.centre
+            lo = rec[r, [q, W + q, 2 * W + q]]
+            hi = rec[r, [3 * W + q, 4 * W + q, 5 * W + q]]
+            assert np.all(pts >= lo) and np.all(pts <= hi)
+    assert np.all(seen == 1)
+    assert b.depth >= int(math.log2(len(b.prim_face) / bvh_mod.MAX_LEAF_SIZE))
+
+
+def test_degenerate_and_not_ok_faces_never_hit():
+    V, F = box_mesh(np.full(3, -0.5), np.full(3, 0.5))
+    face_ok = np.ones(len(F), bool)
+    face_ok[:4] = False
+    o = np.array([[-3.0, 0.1, 0.2], [0.1, -3.0, 0.2], [0.1, 0.2, -3.0], [3.0, 0.1, 0.2]])
+    d = np.where(np.abs(o) > 1, -np.sign(o), 0.0)
+    f, _, _, _ = assert_same_as_kernel(V, F, o, d, face_ok=face_ok)
+    assert not np.isin(f, np.flatnonzero(~face_ok)).any()
+
+
+def test_empty_and_tiny_meshes():
+    V, F = box_mesh(np.zeros(3), np.ones(3))
+    o = np.array([[0.5, 0.5, -2.0]])
+    d = np.array([[0.0, 0.0, 1.0]])
+    f, t, u, v = BVH(V, F, np.zeros(len(F), bool)).cast(o, d, np.ones(1, bool), False)
+    assert f[0] == -1 and t[0] == np.inf and u[0] == 0 and v[0] == 0
+    V1 = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    F1 = np.array([[0, 1, 2]], np.int32)
+    f, t, u, v = assert_same_as_kernel(V1, F1, np.array([[0.25, 0.25, 1.0], [2.0, 2.0, 1.0]]),
+                                       np.array([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0]]))
+    assert f.tolist() == [0, -1] and t[0] == 1.0
+
+
+def test_rays_not_ok_and_zero_directions_never_hit():
+    V, F = ico_and_boxes()
+    rng = np.random.default_rng(1)
+    o, d = hard_rays(V, F, rng)
+    ok = rng.random(len(o)) < 0.7
+    d[::13] = 0.0
+    f, t, _, _ = assert_same_as_kernel(V, F, o, d, ok=ok)
+    assert np.all(f[~ok] == -1) and np.all(np.isinf(t[~ok]))
+    assert np.all(f[::13] == -1)
+
+
+def test_order_of_work_does_not_change_results():
+    """Large batches are cast in a sorted order (``SORT_MIN_RAYS``): the same rays in small batches, in
+    the given order, give the same bits."""
+    V, F = ico_and_boxes(GEO_OFFSET)
+    rng = np.random.default_rng(9)
+    o, d = hard_rays(V, F, rng, n_random=3000)
+    assert len(o) >= bvh_mod.SORT_MIN_RAYS
+    b = BVH(V, F, np.ones(len(F), bool))
+    whole = b.cast(o, d, np.ones(len(o), bool), False)
+    step = bvh_mod.SORT_MIN_RAYS // 4
+    parts = [b.cast(o[s:s + step], d[s:s + step], np.ones(len(o[s:s + step]), bool), False)
+             for s in range(0, len(o), step)]
+    for k in range(4):
+        assert np.array_equal(whole[k], np.concatenate([p[k] for p in parts]))
+
+
+@njit
+def _box_lanes_both(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim, out1, out2):
+    m1 = bvh_mod._box_lanes(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim, out1)
+    m2 = bvh_mod._box_lanes_scalar(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim, out2)
+    return m1, m2
+
+
+def test_vector_box_test_matches_scalar_reference():
+    """``_box_lanes`` (LLVM vector code) against its lane-by-lane definition, with infinite inverse
+    directions, rays on planes (NaN) and empty lanes."""
+    rng = np.random.default_rng(0)
+    n_rec, W = 64, bvh_mod.WIDTH
+    recf, _ = bvh_mod._aligned_records(n_rec)
+    lo = rng.normal(size=(n_rec, 3, W))
+    hi = lo + rng.random((n_rec, 3, W))
+    recf[:, :3 * W] = lo.reshape(n_rec, -1)
+    recf[:, 3 * W:6 * W] = hi.reshape(n_rec, -1)
+    recf[::5, :3 * W] = np.inf
+    recf[::5, 3 * W:6 * W] = -np.inf
+    out1, out2 = np.empty(W), np.empty(W)
+    for i in range(5000):
+        r = i % n_rec
+        e = rng.normal(size=3)
+        if i % 7 == 0 and r % 5 != 0:
+            e[0] = float(recf[r, 0])  # origin on a plane
+        d = unit(rng.normal(size=3))
+        d[rng.integers(0, 3)] *= 0.0 if i % 3 == 0 else 1.0
+        inv = [bvh_mod._inv(x) for x in d]
+        pad = 1e-12 * (1 + np.linalg.norm(e))
+        t_lim = np.inf if i % 2 else float(rng.random() * 3)
+        args = (recf, r, e[0] + pad, e[1] + pad, e[2] + pad, e[0] - pad, e[1] - pad, e[2] - pad,
+                inv[0], inv[1], inv[2], inv[0] >= 0, inv[1] >= 0, inv[2] >= 0, t_lim)
+        m1, m2 = _box_lanes_both(*args, out1, out2)
+        assert m1 == m2
+        assert np.array_equal(out1, out2, equal_nan=True)
+
+
+class TestPinnedCases:
+    """Rays that once exposed a fault, or sit exactly where a box test must be conservative."""
+
+    def test_ray_in_the_plane_of_a_flat_mesh_with_zero_component(self):
+        # a flat quad at z = 0; the ray lies in z = 0 (dz = 0) and meets the quad edge-on: M-T's det is 0
+        V = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]])
+        F = np.array([[0, 1, 2], [0, 2, 3]], np.int32)
+        f, _, _, _ = assert_same_as_kernel(V, F, np.array([[-1.0, 0.5, 0.0]]), np.array([[1.0, 0.0, 0.0]]))
+        assert f[0] == -1
+
+    def test_ray_along_the_top_face_plane_hits_the_side(self):
+        # the ray's y equals the box's hi_y: the leaf box of the -x face is met exactly at its edge
+        V, F = box_mesh(np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 1.0]))
+        f, t, _, _ = assert_same_as_kernel(V, F, np.array([[-2.0, 1.0, 0.5]]), np.array([[1.0, 0.0, 0.0]]))
+        assert f[0] >= 0 and t[0] == 2.0
+
+    def test_ray_through_a_corner_of_a_georeferenced_box(self):
+        lo = GEO_OFFSET
+        V, F = box_mesh(lo, lo + 1.0)
+        o = lo - 1.0
+        f, t, _, _ = assert_same_as_kernel(V, F, o[None], unit(np.ones((1, 3))))
+        assert f[0] >= 0
+        np.testing.assert_allclose(t[0], math.sqrt(3.0), rtol=1e-9)
+
+    def test_shared_edge_on_the_centre_plane_from_far_away(self):
+        """Two quads meeting at x = 0, the scene centre's plane, where the float32 outward rounding of
+        the stored boxes adds nothing (the coordinate relative to the centre is 0). Rays from 1e2 to 1e5
+        away aimed at the shared edge cross it within ~eps D of x = 0 on either side, and the kernel may
+        accept either face: only the per-ray pad (``BOX_PAD_REL``) keeps both leaves. Without it, 1/3
+        of these rays came out different from the brute force (some missed entirely)."""
+        V = np.array([[-1.0, 0.0, -1.0], [0.0, 0.0, -1.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 1.0],
+                      [1.0, 0.0, -1.0], [1.0, 0.0, 1.0]])
+        F = np.array([[0, 1, 2], [0, 2, 3], [1, 4, 5], [1, 5, 2]], np.int32)
+        rng = np.random.default_rng(0)
+        for dist in (1e2, 1e3, 1e4, 1e5):
+            n = 2000
+            target = np.stack([np.zeros(n), np.zeros(n), rng.uniform(-0.9, 0.9, n)], axis=1)
+            o = unit(rng.normal(size=(n, 3)) * [0.3, 1.0, 0.3]) * dist
+            o[:, 1] = np.abs(o[:, 1]) + 0.1 * dist
+            f, _, _, _ = assert_same_as_kernel(V, F, o, unit(target - o))
+            assert np.all(f >= 0)
+
+    def test_origin_on_a_box_face_looking_along_it(self):
+        # origin exactly in the plane x = 0 of the box, direction along +y: (plane - origin) * inf = NaN
+        V, F = box_mesh(np.zeros(3), np.ones(3))
+        V2 = np.concatenate([V, V + [0.0, 3.0, 0.0]])
+        F2 = np.concatenate([F, F + len(V)]).astype(np.int32)
+        f, _, _, _ = assert_same_as_kernel(V2, F2, np.array([[0.0, -1.0, 0.5]]), np.array([[0.0, 1.0, 0.0]]))
+        assert f[0] >= 0

@@ -1,0 +1,1152 @@
+"""A binned-SAH bounding volume hierarchy for arbitrary rays, traversed with the shared M-T kernel.
+
+``Scene.cast_rays`` uses this path; ``Scene.cast`` (one centre of projection) uses ``tiles``. Both call
+``visibility.kernels.mt.intersect`` on vertices made relative to the ray origin in float64, one
+``vertex - origin`` subtraction per coordinate, so for rays from a camera centre the kernel receives the
+same bits on both paths, and the closest hit is chosen by the same rule: ``t < best_t``, or equal ``t``
+and a smaller (original) face id. The hierarchy only decides *which* faces are tested; it must never
+skip a face the kernel would accept and that could win (``tests/test_bvh.py`` checks it bit for bit
+against a brute force with the same kernel, and against the tile path).
+
+Build: binned SAH, binary, float64
+----------------------------------
+Faces with ``face_ok`` False (degenerate) or non-finite vertices are left out: never hit. Each node
+bins its faces' centroids into ``min(N_BINS, n)`` bins per axis (only the longest axis below
+``ALL_AXES_MIN`` faces) and takes the cheapest bin boundary by the surface area heuristic,
+``SAH_TRAVERSAL_COST + (A_L N_L + A_R N_R) / A`` in units of one triangle test (A: half surface areas).
+A node of at most ``MAX_LEAF_SIZE`` faces becomes a leaf when that is no dearer (leaf cost: its face
+count); larger nodes are always split, at the object median if their centroids coincide. Node boxes are
+exact unions of vertex coordinates (min/max, no rounding). The top of the tree is built node by node
+(all threads binning nodes of ``PARALLEL_BIN_MIN`` faces or more); nodes of at most ``len / threads /
+TASKS_PER_THREAD`` faces become tasks, whose subtrees are built in parallel, largest first.
+
+Traversal layout: 4-wide records, float32 boxes rounded outward
+-----------------------------------------------------------------
+The binary tree is collapsed into records of ``WIDTH`` = 4 children (each record opens its largest
+inner child until it has four): 128 bytes, two cache lines, holding the four child boxes relative to
+the scene centre in float32, every bound rounded *outward* (``nextafter`` after the conversion), and
+the children's references: a record index, or a leaf's first primitive and count. Leaves read their
+triangles from ``prim_tri`` (M, 9) float64, exact copies of the vertices in leaf order, and report
+``prim_face``, the original ids. Memory latency dominates traversal on this class of machine (a
+random access to 8 MB costs ~65 ns), which is why the boxes are small and the rays are sorted.
+
+Traversal
+---------
+- **Order of work.** Batches of ``SORT_MIN_RAYS`` or more are cast in the order of a coarse spatial
+  key (cells of the entry point and of the chord midpoint in the scene box, ``SORT_BITS`` per axis):
+  neighbouring rays then visit the same records (caches, branch predictors). Each chunk of
+  ``RAY_CHUNK`` rays copies its rays in, casts them and writes its hits out; chunks are handed to
+  threads dynamically. Results do not depend on the order (each ray is independent).
+- Per ray: an explicit stack, children entered nearest first (insertion by entry distance; a single
+  hit child is entered without touching the stack), a stacked child skipped when its entry distance
+  exceeds the current hit by more than ``PRUNE_REL`` (relative, as ``tiles.EARLY_OUT_REL``).
+- **The box test** (``_box_lanes``: the four lanes as LLVM vector code, exactly the scalar formula
+  of ``_box_lanes_scalar`` per lane). Per axis ``t = (plane - origin) * inv`` with ``inv = 1/d`` and
+  ``1/(+-0) = +-inf``; the near plane is ``lo`` when ``inv >= 0`` (``hi`` otherwise), so a zero
+  component gives ``-inf .. +inf`` inside its slab and a miss outside. A ray lying exactly on a slab
+  plane gives ``0 * inf = NaN``, which fails the comparisons of the running max/min
+  (``x if x > acc else acc``), so that plane does not cut: conservative. Inclusive ``t_near <= t_far``;
+  ``t_near`` starts at 0 and ``t_far`` at the pruning limit.
+- **Conservative padding** (instead of Ize's ``1 + 2 gamma(3)`` scaling of ``t_far``, which covers
+  only the slab test's own rounding). The kernel accepts rays slightly outside a triangle: its
+  watertight edge test rounds origin-relative coordinates, an error of a few ``eps * D`` (``D``: the
+  distance from the origin). So every box is grown by ``pad = BOX_PAD_REL * D_ray``, with
+  ``D_ray = |origin - centre| + half diagonal`` bounding the distance to anything in the scene.
+  ``BOX_PAD_REL = 1e-12`` is ~1e3 times that slack plus the slab test's rounding (``origin - centre``,
+  ``plane - shifted origin`` and ``* inv``, each within ``eps D_ray``). The float32 outward rounding
+  adds nothing where a bound is 0 relative to the centre, so the pad is needed: a shared edge on the
+  centre plane seen from afar loses a third of its rays without it (pinned in the tests). The pad is
+  free per box: it is folded into two shifted copies of the origin per axis, ``e + pad`` for the ``lo``
+  planes and ``e - pad`` for the ``hi`` planes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from llvmlite import ir
+from numba import get_num_threads, njit, parallel_chunksize, prange, types
+from numba.extending import intrinsic
+
+from ..kernels.mt import intersect
+
+#: Centroid bins per axis for the SAH sweep (32 measured no faster to traverse on the bunny).
+N_BINS = 16
+#: Nodes with fewer faces are binned along the longest axis of their centroid bounds only (a third of
+#: the work; on the bunny the tree costs < 1 % more traversal time).
+ALL_AXES_MIN = 256
+#: Faces per leaf above which a node is always split.
+MAX_LEAF_SIZE = 4
+#: Cost of a binary inner node, relative to one triangle test = 1. Measured on the bunny (1M random
+#: rays): 0.5, 1 and 2 traverse equally fast within noise once the tree is collapsed to WIDTH-wide
+#: records (one vector test of four boxes costs about one float64 M-T test); 2 makes fewer, larger
+#: leaves and a 20 % faster build.
+SAH_TRAVERSAL_COST = 2.0
+#: Box padding relative to the distance bound ``D_ray`` (see module doc).
+BOX_PAD_REL = 1e-12
+#: A stacked node is skipped only when its entry distance exceeds the current hit by this relative share.
+PRUNE_REL = 1e-12
+#: Parallel subtree tasks per thread (more: better balance, deeper serial top).
+TASKS_PER_THREAD = 8
+#: Smallest node built as a parallel task; below this the serial top costs more than it balances.
+MIN_TASK_FACES = 2048
+#: Top nodes with at least this many faces are binned by all threads; below, one thread is faster
+#: than waking the others (and far faster on a busy machine, where a parallel region waits for a
+#: time slice).
+PARALLEL_BIN_MIN = 262144
+#: Rays per parallel work item in ``cast``.
+RAY_CHUNK = 256
+
+INF = np.inf
+
+
+# ---------------------------------------------------------------------------------------------------
+# Build helpers
+# ---------------------------------------------------------------------------------------------------
+
+@njit(cache=True, parallel=True)
+def _prim_boxes(vertices, faces, ids):
+    """Per candidate face: its exact box (M, 6) and whether all its vertices are finite."""
+    m = ids.shape[0]
+    pb = np.empty((m, 6))
+    finite = np.empty(m, np.bool_)
+    for i in prange(m):
+        f = ids[i]
+        a = faces[f, 0]
+        b = faces[f, 1]
+        c = faces[f, 2]
+        good = True
+        for k in range(3):
+            x0 = vertices[a, k]
+            x1 = vertices[b, k]
+            x2 = vertices[c, k]
+            pb[i, k] = min(x0, min(x1, x2))
+            pb[i, 3 + k] = max(x0, max(x1, x2))
+            if not (np.isfinite(x0) and np.isfinite(x1) and np.isfinite(x2)):
+                good = False
+        finite[i] = good
+    return pb, finite
+
+
+@njit(cache=True, parallel=True)
+def _bounds_parallel(pb, n_parts):
+    """Box (6,) and doubled-centroid bounds (6,) of all rows of ``pb``."""
+    m = pb.shape[0]
+    part = np.empty((n_parts, 12))
+    size = (m + n_parts - 1) // n_parts
+    for p in prange(n_parts):
+        for k in range(3):
+            part[p, k] = INF
+            part[p, 3 + k] = -INF
+            part[p, 6 + k] = INF
+            part[p, 9 + k] = -INF
+        for i in range(p * size, min(m, (p + 1) * size)):
+            for k in range(3):
+                lo = pb[i, k]
+                hi = pb[i, 3 + k]
+                c = lo + hi
+                part[p, k] = min(part[p, k], lo)
+                part[p, 3 + k] = max(part[p, 3 + k], hi)
+                part[p, 6 + k] = min(part[p, 6 + k], c)
+                part[p, 9 + k] = max(part[p, 9 + k], c)
+    box = np.empty(6)
+    cb = np.empty(6)
+    for k in range(3):
+        box[k] = INF
+        box[3 + k] = -INF
+        cb[k] = INF
+        cb[3 + k] = -INF
+        for p in range(n_parts):
+            box[k] = min(box[k], part[p, k])
+            box[3 + k] = max(box[3 + k], part[p, 3 + k])
+            cb[k] = min(cb[k], part[p, 6 + k])
+            cb[3 + k] = max(cb[3 + k], part[p, 9 + k])
+    return box, cb
+
+
+@njit(cache=True, inline="always")
+def _half_area(lx, ly, lz, hx, hy, hz):
+    dx = hx - lx
+    dy = hy - ly
+    dz = hz - lz
+    return dx * dy + dy * dz + dz * dx
+
+
+@njit(cache=True, inline="always")
+def _bin_of(c, cmin, scale, top):
+    b = int((c - cmin) * scale)
+    return min(max(b, 0), top)
+
+
+@njit(cache=True)
+def _bin_setup(cb, nb, cmin, scale):
+    """Bin origin and scale per axis from doubled-centroid bounds ``cb``; scale 0 marks an axis that
+    cannot be split (zero or non-finite extent). Returns whether any axis can be split."""
+    any_axis = False
+    for a in range(3):
+        cmin[a] = cb[a]
+        ext = cb[3 + a] - cb[a]
+        s = nb / ext if ext > 0.0 else 0.0
+        if not (s > 0.0 and s < INF):
+            s = 0.0
+        scale[a] = s
+        if s > 0.0:
+            any_axis = True
+    return any_axis
+
+
+@njit(cache=True, inline="always")
+def _grow(bb, o, l0, l1, l2, h0, h1, h2):
+    bb[o] = min(bb[o], l0)
+    bb[o + 1] = min(bb[o + 1], l1)
+    bb[o + 2] = min(bb[o + 2], l2)
+    bb[o + 3] = max(bb[o + 3], h0)
+    bb[o + 4] = max(bb[o + 4], h1)
+    bb[o + 5] = max(bb[o + 5], h2)
+
+
+@njit(cache=True)
+def _bin_range(pb, s, e, cmin, scale, nb, cnt, bb):
+    """Counts ``cnt`` (3 nb,) and boxes ``bb`` (3 nb 6,) of the doubled centroids of rows s..e-1, bins
+    of axis a at ``a nb ..``. Axes with scale 0 are not binned (and never split)."""
+    for q in range(3 * nb):
+        cnt[q] = 0
+        bb[6 * q] = INF
+        bb[6 * q + 1] = INF
+        bb[6 * q + 2] = INF
+        bb[6 * q + 3] = -INF
+        bb[6 * q + 4] = -INF
+        bb[6 * q + 5] = -INF
+    top = nb - 1
+    c0, c1, c2 = cmin[0], cmin[1], cmin[2]
+    k0, k1, k2 = scale[0], scale[1], scale[2]
+    x_on, y_on, z_on = k0 > 0.0, k1 > 0.0, k2 > 0.0
+    for i in range(s, e):
+        l0 = pb[i, 0]
+        l1 = pb[i, 1]
+        l2 = pb[i, 2]
+        h0 = pb[i, 3]
+        h1 = pb[i, 4]
+        h2 = pb[i, 5]
+        if x_on:
+            b0 = _bin_of(l0 + h0, c0, k0, top)
+            cnt[b0] += 1
+            _grow(bb, 6 * b0, l0, l1, l2, h0, h1, h2)
+        if y_on:
+            b1 = _bin_of(l1 + h1, c1, k1, top) + nb
+            cnt[b1] += 1
+            _grow(bb, 6 * b1, l0, l1, l2, h0, h1, h2)
+        if z_on:
+            b2 = _bin_of(l2 + h2, c2, k2, top) + 2 * nb
+            cnt[b2] += 1
+            _grow(bb, 6 * b2, l0, l1, l2, h0, h1, h2)
+
+
+@njit(cache=True, parallel=True)
+def _bin_range_parallel(pb, s, e, cmin, scale, nb, n_parts, cnt, bb):
+    """``_bin_range`` with the rows split over ``n_parts`` threads, then reduced."""
+    cnt_p = np.empty((n_parts, 3 * nb), np.int64)
+    bb_p = np.empty((n_parts, 18 * nb))
+    size = (e - s + n_parts - 1) // n_parts
+    for p in prange(n_parts):
+        a0 = min(e, s + p * size)
+        a1 = min(e, a0 + size)
+        _bin_range(pb, a0, a1, cmin, scale, nb, cnt_p[p], bb_p[p])
+    for q in range(3 * nb):
+        c = 0
+        for p in range(n_parts):
+            c += cnt_p[p, q]
+        cnt[q] = c
+    for q in range(18 * nb):
+        x = bb_p[0, q]
+        if q % 6 < 3:
+            for p in range(1, n_parts):
+                x = min(x, bb_p[p, q])
+        else:
+            for p in range(1, n_parts):
+                x = max(x, bb_p[p, q])
+        bb[q] = x
+
+
+@njit(cache=True)
+def _choose_split(cnt, bb, scale, nb, rarea, rcnt):
+    """Cheapest bin boundary over the splittable axes: (axis, k, sum A_i N_i); axis -1 if none.
+    Boundary k puts bins ``0 .. k-1`` left."""
+    best = INF
+    best_a = -1
+    best_k = -1
+    for a in range(3):
+        if not scale[a] > 0.0:
+            continue
+        o = a * nb
+        lx = ly = lz = INF
+        hx = hy = hz = -INF
+        n = 0
+        for k in range(nb - 1, 0, -1):
+            q = o + k
+            n += cnt[q]
+            lx = min(lx, bb[6 * q])
+            ly = min(ly, bb[6 * q + 1])
+            lz = min(lz, bb[6 * q + 2])
+            hx = max(hx, bb[6 * q + 3])
+            hy = max(hy, bb[6 * q + 4])
+            hz = max(hz, bb[6 * q + 5])
+            rcnt[k] = n
+            rarea[k] = _half_area(lx, ly, lz, hx, hy, hz) if n > 0 else 0.0
+        lx = ly = lz = INF
+        hx = hy = hz = -INF
+        n = 0
+        for k in range(1, nb):
+            q = o + k - 1
+            n += cnt[q]
+            lx = min(lx, bb[6 * q])
+            ly = min(ly, bb[6 * q + 1])
+            lz = min(lz, bb[6 * q + 2])
+            hx = max(hx, bb[6 * q + 3])
+            hy = max(hy, bb[6 * q + 4])
+            hz = max(hz, bb[6 * q + 5])
+            if n == 0 or rcnt[k] == 0:
+                continue
+            cost = n * _half_area(lx, ly, lz, hx, hy, hz) + rcnt[k] * rarea[k]
+            if cost < best:
+                best = cost
+                best_a = a
+                best_k = k
+    return best_a, best_k, best
+
+
+@njit(cache=True)
+def _child_boxes(bb, a, k, nb, lbox, rbox):
+    for j in range(3):
+        lbox[j] = INF
+        lbox[3 + j] = -INF
+        rbox[j] = INF
+        rbox[3 + j] = -INF
+    for b in range(nb):
+        box = lbox if b < k else rbox
+        q = 6 * (a * nb + b)
+        for j in range(3):
+            box[j] = min(box[j], bb[q + j])
+            box[3 + j] = max(box[3 + j], bb[q + 3 + j])
+
+
+@njit(cache=True, inline="always")
+def _grow_cb(cb, c0, c1, c2):
+    cb[0] = min(cb[0], c0)
+    cb[1] = min(cb[1], c1)
+    cb[2] = min(cb[2], c2)
+    cb[3] = max(cb[3], c0)
+    cb[4] = max(cb[4], c1)
+    cb[5] = max(cb[5], c2)
+
+
+@njit(cache=True)
+def _partition(pb, pid, s, e, a, k, cmin_a, scale_a, nb, lcb, rcb):
+    """In place: rows whose axis-``a`` bin is below ``k`` first. Returns the split row and fills the
+    children's doubled-centroid bounds ``lcb``, ``rcb``."""
+    for j in range(3):
+        lcb[j] = INF
+        lcb[3 + j] = -INF
+        rcb[j] = INF
+        rcb[3 + j] = -INF
+    i = s
+    j = e
+    while i < j:
+        c0 = pb[i, 0] + pb[i, 3]
+        c1 = pb[i, 1] + pb[i, 4]
+        c2 = pb[i, 2] + pb[i, 5]
+        ca = c0 if a == 0 else (c1 if a == 1 else c2)
+        if _bin_of(ca, cmin_a, scale_a, nb - 1) < k:
+            _grow_cb(lcb, c0, c1, c2)
+            i += 1
+        else:
+            _grow_cb(rcb, c0, c1, c2)
+            j -= 1
+            for q in range(6):
+                tmp = pb[i, q]
+                pb[i, q] = pb[j, q]
+                pb[j, q] = tmp
+            tf = pid[i]
+            pid[i] = pid[j]
+            pid[j] = tf
+    return i
+
+
+@njit(cache=True)
+def _median_split(pb, s, e, cb, lbox, rbox, lcb, rcb):
+    """All centroids coincide: split the rows in half, children boxes by scanning."""
+    mid = (s + e) // 2
+    for j in range(3):
+        lbox[j] = INF
+        lbox[3 + j] = -INF
+        rbox[j] = INF
+        rbox[3 + j] = -INF
+    for i in range(s, e):
+        box = lbox if i < mid else rbox
+        for j in range(3):
+            box[j] = min(box[j], pb[i, j])
+            box[3 + j] = max(box[3 + j], pb[i, 3 + j])
+    lcb[:] = cb
+    rcb[:] = cb
+    return mid
+
+
+@njit(cache=True)
+def _decide(pb, pid, s, e, box, cb, nb, cnt, bb, have_bins, rarea, rcnt, cmin, scale, lbox, rbox, lcb, rcb):
+    """Leaf (-1) or split row of the node with rows s..e-1, box ``box`` and centroid bounds ``cb``.
+    With ``have_bins`` the caller has binned already (``cmin``, ``scale``, ``cnt``, ``bb`` set)."""
+    n = e - s
+    if n <= 1:
+        return -1
+    if not have_bins:
+        if not _bin_setup(cb, nb, cmin, scale):
+            if n <= MAX_LEAF_SIZE:
+                return -1
+            return _median_split(pb, s, e, cb, lbox, rbox, lcb, rcb)
+        if n < ALL_AXES_MIN:  # the axis of the longest centroid extent only
+            ext0 = cb[3] - cb[0]
+            ext1 = cb[4] - cb[1]
+            ext2 = cb[5] - cb[2]
+            a = 0 if (ext0 >= ext1 and ext0 >= ext2) else (1 if ext1 >= ext2 else 2)
+            for j in range(3):
+                if j != a:
+                    scale[j] = 0.0
+        _bin_range(pb, s, e, cmin, scale, nb, cnt, bb)
+    a, k, cost = _choose_split(cnt, bb, scale, nb, rarea, rcnt)
+    if a < 0:
+        if n <= MAX_LEAF_SIZE:
+            return -1
+        return _median_split(pb, s, e, cb, lbox, rbox, lcb, rcb)
+    if n <= MAX_LEAF_SIZE:
+        area = _half_area(box[0], box[1], box[2], box[3], box[4], box[5])
+        split_cost = SAH_TRAVERSAL_COST + (cost / area if area > 0.0 else n)
+        if n <= split_cost:
+            return -1
+    _child_boxes(bb, a, k, nb, lbox, rbox)
+    return _partition(pb, pid, s, e, a, k, cmin[a], scale[a], nb, lcb, rcb)
+
+
+@njit(cache=True)
+def _build_subtree(pb, pid, s0, e0, box0, cb0, base, nbox, nfirst, ncount):
+    """Build the subtree over rows s0..e0-1 serially, its root at ``base`` and the other nodes at
+    ``base + 1``, ... (at most ``2 (e0 - s0) - 1`` in all). Returns (nodes used, depth of the subtree)."""
+    nb = N_BINS
+    cnt = np.empty(3 * nb, np.int64)
+    bb = np.empty(18 * nb)
+    rarea = np.empty(nb)
+    rcnt = np.empty(nb, np.int64)
+    cmin = np.empty(3)
+    scale = np.empty(3)
+    lbox = np.empty(6)
+    rbox = np.empty(6)
+    lcb = np.empty(6)
+    rcb = np.empty(6)
+    cap = 64
+    st = np.empty((cap, 4), np.int64)
+    st_cb = np.empty((cap, 6))
+    nbox[base] = box0
+    st[0, 0] = base
+    st[0, 1] = s0
+    st[0, 2] = e0
+    st[0, 3] = 0
+    st_cb[0] = cb0
+    sp = 1
+    used = 1
+    depth = 0
+    while sp > 0:
+        sp -= 1
+        node = st[sp, 0]
+        s = st[sp, 1]
+        e = st[sp, 2]
+        d = st[sp, 3]
+        depth = max(depth, d)
+        mid = _decide(pb, pid, s, e, nbox[node], st_cb[sp], min(nb, e - s), cnt, bb, False, rarea, rcnt, cmin,
+                      scale, lbox, rbox, lcb, rcb)
+        if mid < 0:
+            nfirst[node] = s
+            ncount[node] = e - s
+            continue
+        left = base + used
+        used += 2
+        nfirst[node] = left
+        ncount[node] = 0
+        nbox[left] = lbox
+        nbox[left + 1] = rbox
+        if sp + 2 > cap:
+            cap *= 2
+            st2 = np.empty((cap, 4), np.int64)
+            cb2 = np.empty((cap, 6))
+            st2[:sp] = st[:sp]
+            cb2[:sp] = st_cb[:sp]
+            st = st2
+            st_cb = cb2
+        # right first, so the left subtree is built (and laid out) first
+        st[sp, 0] = left + 1
+        st[sp, 1] = mid
+        st[sp, 2] = e
+        st[sp, 3] = d + 1
+        st_cb[sp] = rcb
+        st[sp + 1, 0] = left
+        st[sp + 1, 1] = s
+        st[sp + 1, 2] = mid
+        st[sp + 1, 3] = d + 1
+        st_cb[sp + 1] = lcb
+        sp += 2
+    return used, depth
+
+
+@njit(cache=True, parallel=True)
+def _build_tasks(pb, pid, task_node, task_s, task_e, task_cb, n_top, nbox, nfirst, ncount, used, depth):
+    """The tasks' subtrees, one task per work item (largest first, handed out dynamically when called
+    with ``parallel_chunksize(1)``). Task j owns rows ``n_top + 2 task_s[j] ..`` (room for its
+    ``2 n - 1`` nodes); its root, built there, is then copied into the task's slot ``task_node[j]``
+    among the top nodes, where its parent points."""
+    for j in prange(task_node.shape[0]):
+        base = n_top + 2 * task_s[j]
+        k = task_node[j]
+        u, d = _build_subtree(pb, pid, task_s[j], task_e[j], nbox[k].copy(), task_cb[j], base,
+                              nbox, nfirst, ncount)
+        nfirst[k] = nfirst[base]
+        ncount[k] = ncount[base]
+        used[j] = u
+        depth[j] = d
+
+
+@njit(cache=True, parallel=True)
+def _gather_tris(vertices, faces, pid):
+    m = pid.shape[0]
+    tri = np.empty((m, 9))
+    for i in prange(m):
+        f = pid[i]
+        for k in range(3):
+            v = faces[f, k]
+            tri[i, 3 * k] = vertices[v, 0]
+            tri[i, 3 * k + 1] = vertices[v, 1]
+            tri[i, 3 * k + 2] = vertices[v, 2]
+    return tri
+
+
+# ---------------------------------------------------------------------------------------------------
+# Traversal layout: wide records, the boxes of up to WIDTH children in their parent
+# ---------------------------------------------------------------------------------------------------
+
+#: Children per traversal record; their boxes are tested at once (``_box_lanes``). 8 measured no faster.
+WIDTH = 4
+#: 32-bit words per record: boxes as ``lo_x[W] lo_y[W] lo_z[W] hi_x[W] hi_y[W] hi_z[W]`` (float32),
+#: then ``ref[W]`` and ``count[W]`` (int32). 128 bytes for WIDTH = 4: two cache lines.
+REC_WORDS = 8 * WIDTH
+_REF = 6 * WIDTH
+_CNT = 7 * WIDTH
+#: Index of the lowest set bit of a lane mask.
+_LOWEST_BIT = np.array([0] + [(m & -m).bit_length() - 1 for m in range(1, 1 << WIDTH)], np.int64)
+
+
+@njit(cache=True, inline="always")
+def _store_lane(recf, r, q, nbox, c, centre):
+    """Box of build node ``c`` relative to ``centre``, rounded outward to float32, into lane ``q``."""
+    for j in range(3):
+        lo = np.float32(nbox[c, j] - centre[j])
+        hi = np.float32(nbox[c, 3 + j] - centre[j])
+        recf[r, j * WIDTH + q] = np.nextafter(lo, np.float32(-INF))
+        recf[r, (3 + j) * WIDTH + q] = np.nextafter(hi, np.float32(INF))
+
+
+@njit(cache=True, inline="always")
+def _empty_lane(recf, reci, r, q):
+    """A lane that is never entered: lo = +inf, hi = -inf fails every slab (no NaN can arise: the
+    shifted origin is finite and ``|1/d| >= 1``)."""
+    for j in range(3):
+        recf[r, j * WIDTH + q] = INF
+        recf[r, (3 + j) * WIDTH + q] = -INF
+    reci[r, _REF + q] = -1
+    reci[r, _CNT + q] = 0
+
+
+@njit(cache=True)
+def _collapse(nbox, nfirst, ncount, centre, recf, reci):
+    """Records from the binary build tree: record 0 holds the root's children; each record takes the
+    children of its build node and repeatedly opens its largest inner child (by surface area) until it
+    has WIDTH lanes. Inner children get their own records, allocated in visiting order (siblings
+    adjacent). A root that is a leaf sits alone in lane 0. Returns the record count."""
+    kids = np.empty(WIDTH, np.int64)
+    if ncount[0] > 0:
+        _store_lane(recf, 0, 0, nbox, 0, centre)
+        reci[0, _REF] = nfirst[0]
+        reci[0, _CNT] = ncount[0]
+        for q in range(1, WIDTH):
+            _empty_lane(recf, reci, 0, q)
+        return 1
+    cap = 64
+    st_k = np.empty(cap, np.int64)
+    st_r = np.empty(cap, np.int64)
+    st_k[0] = 0
+    st_r[0] = 0
+    sp = 1
+    n_rec = 1
+    while sp > 0:
+        sp -= 1
+        k = st_k[sp]
+        r = st_r[sp]
+        if sp + WIDTH > cap:
+            cap *= 2
+            st_k2 = np.empty(cap, np.int64)
+            st_r2 = np.empty(cap, np.int64)
+            st_k2[:sp] = st_k[:sp]
+            st_r2[:sp] = st_r[:sp]
+            st_k = st_k2
+            st_r = st_r2
+        kids[0] = nfirst[k]
+        kids[1] = nfirst[k] + 1
+        nk = 2
+        while nk < WIDTH:
+            best = -1
+            best_a = -1.0
+            for q in range(nk):
+                c = kids[q]
+                if ncount[c] == 0:
+                    a = _half_area(nbox[c, 0], nbox[c, 1], nbox[c, 2], nbox[c, 3], nbox[c, 4], nbox[c, 5])
+                    if a > best_a:
+                        best_a = a
+                        best = q
+            if best < 0:
+                break
+            c = kids[best]
+            kids[best] = nfirst[c]
+            kids[nk] = nfirst[c] + 1
+            nk += 1
+        for q in range(WIDTH):
+            if q >= nk:
+                _empty_lane(recf, reci, r, q)
+                continue
+            c = kids[q]
+            _store_lane(recf, r, q, nbox, c, centre)
+            if ncount[c] > 0:
+                reci[r, _REF + q] = nfirst[c]
+                reci[r, _CNT + q] = ncount[c]
+            else:
+                reci[r, _REF + q] = n_rec
+                reci[r, _CNT + q] = 0
+                st_k[sp] = c
+                st_r[sp] = n_rec
+                sp += 1
+                n_rec += 1
+    return n_rec
+
+
+@intrinsic
+def _box_lanes(typingctx, recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim, out):
+    """Slab test of the ray against the WIDTH boxes of record ``ref``, as WIDTH-wide vector code.
+
+    Per lane exactly the scalar test: ``t_lo = (lo - cl) * inv``, ``t_hi = (hi - ch) * inv`` per axis
+    (``cl``/``ch``: origin shifted by +/- pad, relative to the centre), near and far chosen by the sign
+    flag ``s`` (``inv >= 0``), ``t_near = max(0, near...)`` and ``t_far = min(t_lim, far...)`` by
+    ``x if x > acc else acc`` (so NaN never cuts), hit when ``t_near <= t_far``. Stores the lanes'
+    ``t_near`` into ``out`` (WIDTH,) float64 and returns the hit mask (bit q: lane q).
+    """
+    sig = types.int64(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim, out)
+
+    def codegen(context, builder, signature, args):
+        (recf_v, ref_v, clx_v, cly_v, clz_v, chx_v, chy_v, chz_v, ix_v, iy_v, iz_v,
+         sx_v, sy_v, sz_v, tlim_v, out_v) = args
+        i64 = ir.IntType(64)
+        i32 = ir.IntType(32)
+        f_vec = ir.VectorType(ir.FloatType(), WIDTH)
+        d_vec = ir.VectorType(ir.DoubleType(), WIDTH)
+        rec = context.make_array(signature.args[0])(context, builder, recf_v)
+        out = context.make_array(signature.args[-1])(context, builder, out_v)
+        row = builder.gep(rec.data, [builder.mul(ref_v, ir.Constant(i64, REC_WORDS))])
+        zeros = ir.Constant(ir.VectorType(i32, WIDTH), [0] * WIDTH)
+
+        def splat(x):
+            v = builder.insert_element(ir.Constant(d_vec, ir.Undefined), x, ir.Constant(i32, 0))
+            return builder.shuffle_vector(v, ir.Constant(d_vec, ir.Undefined), zeros)
+
+        def block(k):
+            p = builder.bitcast(builder.gep(row, [ir.Constant(i64, k * WIDTH)]), f_vec.as_pointer())
+            return builder.fpext(builder.load(p, align=16), d_vec)
+
+        tn = splat(ir.Constant(ir.DoubleType(), 0.0))
+        tf = splat(tlim_v)
+        axes = ((clx_v, chx_v, ix_v, sx_v), (cly_v, chy_v, iy_v, sy_v), (clz_v, chz_v, iz_v, sz_v))
+        for k, (cl, ch, inv, s) in enumerate(axes):
+            t_lo = builder.fmul(builder.fsub(block(k), splat(cl)), splat(inv))
+            t_hi = builder.fmul(builder.fsub(block(3 + k), splat(ch)), splat(inv))
+            near = builder.select(s, t_lo, t_hi)
+            far = builder.select(s, t_hi, t_lo)
+            tn = builder.select(builder.fcmp_ordered(">", near, tn), near, tn)
+            tf = builder.select(builder.fcmp_ordered("<", far, tf), far, tf)
+        hit = builder.fcmp_ordered("<=", tn, tf)
+        builder.store(tn, builder.bitcast(out.data, d_vec.as_pointer()), align=8)
+        return builder.zext(builder.bitcast(hit, ir.IntType(WIDTH)), i64)
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def _box_lanes_scalar(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim, out):
+    """``_box_lanes`` written lane by lane: the reference the tests compare it with."""
+    mask = 0
+    for q in range(WIDTH):
+        tn = 0.0
+        tf = t_lim
+        for k in range(3):
+            cl = clx if k == 0 else (cly if k == 1 else clz)
+            ch = chx if k == 0 else (chy if k == 1 else chz)
+            inv = ix if k == 0 else (iy if k == 1 else iz)
+            s = sx if k == 0 else (sy if k == 1 else sz)
+            t_lo = (np.float64(recf[ref, k * WIDTH + q]) - cl) * inv
+            t_hi = (np.float64(recf[ref, (3 + k) * WIDTH + q]) - ch) * inv
+            near = t_lo if s else t_hi
+            far = t_hi if s else t_lo
+            tn = near if near > tn else tn
+            tf = far if far < tf else tf
+        out[q] = tn
+        if tn <= tf:
+            mask |= 1 << q
+    return mask
+
+
+@njit(cache=True, inline="always")
+def _inv(d):
+    if d != 0.0:
+        return 1.0 / d
+    return math.copysign(INF, d)
+
+
+#: Rays are cast in the order of a coarse spatial key (below) when there are at least this many.
+SORT_MIN_RAYS = 4096
+#: Bits per coordinate of the sort key: 3 bits of the entry point and 3 of the midpoint of the ray's
+#: chord through the scene box, interleaved (18 bits). Finer keys measured no faster on the bunny.
+SORT_BITS = 3
+
+
+@njit(cache=True, inline="always")
+def _spread3(x):
+    """Bits of ``x`` (< 2**SORT_BITS) at every 6th position, for a 6-way interleave."""
+    y = 0
+    for b in range(SORT_BITS):
+        y |= ((x >> b) & 1) << (6 * b)
+    return y
+
+
+@njit(cache=True, inline="always")
+def _cell(x, lo, scale):
+    c = int((x - lo) * scale)
+    return min(max(c, 0), (1 << SORT_BITS) - 1)
+
+
+@njit(cache=True, parallel=True)
+def _ray_keys(origins, dirs, ok, centre, half):
+    """Sort key per ray: Morton code of the cells of its entry point and of the midpoint of its chord
+    through the scene box (centred, half extents ``half``). Rays that miss the box get the key
+    ``2**(6 SORT_BITS)``, rays that are not ok one more. Only the order of the work depends on the key
+    (every ok ray is cast), so its box test need not be conservative."""
+    n = origins.shape[0]
+    miss = 1 << (6 * SORT_BITS)
+    keys = np.empty(n, np.int64)
+    scale = np.empty(3)
+    for j in range(3):
+        scale[j] = (1 << SORT_BITS) / (2.0 * half[j]) if half[j] > 0.0 else 0.0
+    for r in prange(n):
+        if not ok[r]:
+            keys[r] = miss + 1
+            continue
+        keys[r] = miss
+        t0 = 0.0
+        t1 = INF
+        for j in range(3):
+            e = origins[r, j] - centre[j]
+            d = dirs[r, j]
+            if d != 0.0:
+                inv = 1.0 / d
+                ta = (-half[j] - e) * inv
+                tb = (half[j] - e) * inv
+                t0 = max(t0, min(ta, tb))
+                t1 = min(t1, max(ta, tb))
+            elif abs(e) > half[j]:
+                t1 = -1.0
+        if not (t0 <= t1 and t1 < INF):
+            continue
+        tm = 0.5 * (t0 + t1)
+        k = 0
+        for j in range(3):
+            e = origins[r, j] - centre[j]
+            c_in = _cell(e + t0 * dirs[r, j], -half[j], scale[j])
+            c_mid = _cell(e + tm * dirs[r, j], -half[j], scale[j])
+            k |= (_spread3(c_mid) << j) | (_spread3(c_in) << (3 + j))
+        keys[r] = k
+    return keys
+
+
+@njit(cache=True)
+def _counting_sort(keys, n_keys):
+    """Stable order of ``keys`` (each in ``0 .. n_keys - 1``); returns (order, number of keys below
+    ``n_keys - 1``: the rays to cast, without the ones of the last key)."""
+    start = np.zeros(n_keys + 1, np.int64)
+    for k in keys:
+        start[k + 1] += 1
+    for k in range(n_keys):
+        start[k + 1] += start[k]
+    n_cast = start[n_keys - 1]
+    order = np.empty(keys.shape[0], np.int64)
+    for r in range(keys.shape[0]):
+        k = keys[r]
+        order[start[k]] = r
+        start[k] += 1
+    return order, n_cast
+
+
+@njit(cache=True, parallel=True)
+def _cast(recf, reci, tri, prim_face, centre, half_diag, stack_size,
+          origins, dirs, order, cull_back, out_f, out_t, out_u, out_v):
+    """Closest hits of the rays ``order[i]``, in chunks of RAY_CHUNK (scheduled dynamically). Each chunk
+    copies its rays first and writes its hits last, in tight loops, so that the scattered accesses of a
+    sorted order overlap."""
+    n = order.shape[0]
+    n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    for ch in prange(n_chunks):
+        st_ref = np.empty(stack_size, np.int64)
+        st_cnt = np.empty(stack_size, np.int64)
+        st_t = np.empty(stack_size)
+        lane_tn = np.empty(WIDTH)
+        i0 = ch * RAY_CHUNK
+        m = min(n, i0 + RAY_CHUNK) - i0
+        rays = np.empty((m, 6))
+        hit_f = np.full(m, -1, np.int32)
+        hit_tuv = np.empty((m, 3))
+        for i in range(m):
+            r = order[i0 + i]
+            for j in range(3):
+                rays[i, j] = origins[r, j]
+                rays[i, 3 + j] = dirs[r, j]
+        for i in range(m):
+            ox = rays[i, 0]
+            oy = rays[i, 1]
+            oz = rays[i, 2]
+            dx = rays[i, 3]
+            dy = rays[i, 4]
+            dz = rays[i, 5]
+            ix = _inv(dx)
+            iy = _inv(dy)
+            iz = _inv(dz)
+            # Box tests relative to the scene centre (as the records). |e| <= D_ray, so e +- pad is
+            # rounded by at most eps D_ray, a thousandth of the pad.
+            ex = ox - centre[0]
+            ey = oy - centre[1]
+            ez = oz - centre[2]
+            pad = BOX_PAD_REL * (math.sqrt(ex * ex + ey * ey + ez * ez) + half_diag)
+            # the padded box is [lo - pad, hi + pad]: its planes are crossed at (lo - (e + pad)) / d
+            # and (hi - (e - pad)) / d; which one is near depends on the sign of 1/d
+            clx = ex + pad
+            cly = ey + pad
+            clz = ez + pad
+            chx = ex - pad
+            chy = ey - pad
+            chz = ez - pad
+            sx = ix >= 0.0
+            sy = iy >= 0.0
+            sz = iz >= 0.0
+            best_t = INF
+            best_f = -1
+            best_u = 0.0
+            best_v = 0.0
+            t_lim = INF
+            ref = 0
+            cnt = 0
+            sp = 0
+            while True:
+                if cnt == 0:
+                    mask = _box_lanes(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim,
+                                      lane_tn)
+                    if mask != 0:
+                        if mask & (mask - 1) == 0:  # one child hit: go there, the stack untouched
+                            q = _LOWEST_BIT[mask]
+                            cnt = reci[ref, _CNT + q]
+                            ref = reci[ref, _REF + q]
+                            continue
+                        # several: onto the stack by insertion, farthest deepest, nearest on top
+                        top = sp
+                        while mask != 0:
+                            q = _LOWEST_BIT[mask]
+                            mask &= mask - 1
+                            t = lane_tn[q]
+                            j = top
+                            while j > sp and st_t[j - 1] < t:
+                                st_ref[j] = st_ref[j - 1]
+                                st_cnt[j] = st_cnt[j - 1]
+                                st_t[j] = st_t[j - 1]
+                                j -= 1
+                            st_ref[j] = reci[ref, _REF + q]
+                            st_cnt[j] = reci[ref, _CNT + q]
+                            st_t[j] = t
+                            top += 1
+                        sp = top - 1
+                        ref = st_ref[sp]
+                        cnt = st_cnt[sp]
+                        continue
+                else:
+                    for k in range(ref, ref + cnt):
+                        t, u, v = intersect(tri[k, 0] - ox, tri[k, 1] - oy, tri[k, 2] - oz,
+                                            tri[k, 3] - ox, tri[k, 4] - oy, tri[k, 5] - oz,
+                                            tri[k, 6] - ox, tri[k, 7] - oy, tri[k, 8] - oz,
+                                            dx, dy, dz, cull_back)
+                        # the face id is read only for a hit that may win (a miss has t = inf)
+                        if t < best_t or (t == best_t and t < INF and prim_face[k] < best_f):
+                            best_t = t
+                            best_f = prim_face[k]
+                            best_u = u
+                            best_v = v
+                            t_lim = best_t * (1.0 + PRUNE_REL)
+                found = False
+                while sp > 0:
+                    sp -= 1
+                    if st_t[sp] <= t_lim:
+                        ref = st_ref[sp]
+                        cnt = st_cnt[sp]
+                        found = True
+                        break
+                if not found:
+                    break
+            hit_f[i] = best_f
+            hit_tuv[i, 0] = best_t
+            hit_tuv[i, 1] = best_u
+            hit_tuv[i, 2] = best_v
+        for i in range(m):
+            if hit_f[i] >= 0:
+                r = order[i0 + i]
+                out_f[r] = hit_f[i]
+                out_t[r] = hit_tuv[i, 0]
+                out_u[r] = hit_tuv[i, 1]
+                out_v[r] = hit_tuv[i, 2]
+
+
+def _aligned_records(n):
+    """(n, REC_WORDS) float32 and int32 views of one 64-byte aligned buffer."""
+    nbytes = n * REC_WORDS * 4
+    raw = np.empty(nbytes + 64, np.uint8)
+    off = (-raw.ctypes.data) % 64
+    buf = raw[off:off + nbytes]
+    return buf.view(np.float32).reshape(n, REC_WORDS), buf.view(np.int32).reshape(n, REC_WORDS)
+
+
+# ---------------------------------------------------------------------------------------------------
+# The class
+# ---------------------------------------------------------------------------------------------------
+
+class BVH:
+    """Binned-SAH BVH over a triangle mesh, for closest-hit queries of arbitrary rays.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+        World coordinates, used as given (georeferenced offsets cost no accuracy: the kernel sees
+        ``vertex - origin`` in float64, the boxes are stored relative to ``centre``).
+    faces : (F, 3) int32
+    face_ok : (F,) bool
+        Faces that can be hit; the others (degenerate) are left out of the tree.
+
+    Attributes
+    ----------
+    records : (R, REC_WORDS) float32
+        One 128-byte record per node of the 4-wide tree (record 0: the root's children): the boxes
+        of its WIDTH children relative to ``centre``, rounded outward, as ``lo_x[W] lo_y[W] lo_z[W]
+        hi_x[W] hi_y[W] hi_z[W]``. ``record_refs`` (R, REC_WORDS) int32 views the same memory:
+        ``[_REF + q]`` the reference of child ``q`` and ``[_CNT + q]`` its count; count 0 means a
+        record index, count > 0 a leaf (its first primitive), an empty lane has lo +inf, hi -inf.
+    n_nodes : int
+        Nodes of the binary build tree (before the collapse).
+    prim_face : (M,) int32
+        Original face ids in leaf order.
+    prim_tri : (M, 9) float64
+        Vertices A, B, C of each primitive (exact copies of ``vertices``), in leaf order.
+    centre : (3,) float64
+        Centre of the scene box; ``half_extent`` (3,) its half size, ``half_diag`` its half diagonal.
+    depth : int
+        Largest root-to-leaf depth of the binary tree (the traversal stack is sized from it).
+    build_s : float
+        Wall time of the build, seconds; ``build_phases_s`` per phase (face boxes, binned-SAH tree,
+        wide records, leaf-ordered triangles).
+    """
+
+    def __init__(self, vertices, faces, face_ok):
+        t0 = time.perf_counter()
+        vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        faces = np.ascontiguousarray(faces, dtype=np.int32)
+        face_ok = np.asarray(face_ok, dtype=bool)
+        if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
+            raise ValueError(f"vertices (V, 3) and faces (F, 3) expected, got {vertices.shape}, {faces.shape}")
+        if face_ok.shape != (len(faces),):
+            raise ValueError(f"face_ok must be ({len(faces)},), got {face_ok.shape}")
+        ids = np.flatnonzero(face_ok).astype(np.int32)
+        pb, finite = _prim_boxes(vertices, faces, ids)
+        t1 = time.perf_counter()
+        if not finite.all():
+            ids = ids[finite]
+            pb = np.ascontiguousarray(pb[finite])
+        pid = ids
+        m = len(pid)
+        self.n_prims = m
+        if m == 0:
+            self.records, self.record_refs = _aligned_records(1)
+            self.records[0, :3 * WIDTH] = np.inf
+            self.records[0, 3 * WIDTH:6 * WIDTH] = -np.inf
+            self.record_refs[0, _REF:_CNT] = -1
+            self.record_refs[0, _CNT:] = 0
+            self.prim_face = pid
+            self.prim_tri = np.zeros((0, 9))
+            self.depth = 0
+            self.n_nodes = 0
+            self.centre = np.zeros(3)
+            self.half_extent = np.zeros(3)
+            self.half_diag = 0.0
+            self.build_s = time.perf_counter() - t0
+            self.build_phases_s = {}
+            return
+        nbox, nfirst, ncount, self.n_nodes, self.depth = self._build(pb, pid)
+        t2 = time.perf_counter()
+        root_box = nbox[0]
+        self.centre = 0.5 * (root_box[:3] + root_box[3:])
+        self.half_extent = 0.5 * (root_box[3:] - root_box[:3])
+        self.half_diag = float(np.linalg.norm(self.half_extent))
+        # a binary tree of n nodes has at most n // 2 + 1 inner ones, each making at most one record;
+        # the rows beyond the records used are never touched, so they cost no memory
+        recf, reci = _aligned_records(self.n_nodes // 2 + 2)
+        n_rec = _collapse(nbox, nfirst, ncount, self.centre, recf, reci)
+        self.records, self.record_refs = recf[:n_rec], reci[:n_rec]
+        del nbox, nfirst, ncount
+        self.prim_face = pid
+        t3 = time.perf_counter()
+        self.prim_tri = _gather_tris(vertices, faces, pid)
+        t4 = time.perf_counter()
+        self.build_s = t4 - t0
+        self.build_phases_s = {"boxes": t1 - t0, "sah": t2 - t1, "records": t3 - t2, "triangles": t4 - t3}
+
+    @staticmethod
+    def _build(pb, pid):
+        """Binned-SAH build over the rows of ``pb`` (reordered in place with ``pid``). Returns the build
+        nodes (boxes (N, 6) float64, first (N,), count (N,), with unused rows; children always after their
+        parent), the number of nodes in the tree and its depth."""
+        m = len(pid)
+        threads = get_num_threads()
+        task_max = max(MIN_TASK_FACES, m // (TASKS_PER_THREAD * threads))
+        root_box, root_cb = _bounds_parallel(pb, max(1, threads))
+        # Top of the tree, node by node with parallel binning, into growable arrays.
+        top_cap = 64
+        tbox = np.empty((top_cap, 6))
+        tfirst = np.zeros(top_cap, np.int32)
+        tcount = np.zeros(top_cap, np.int32)
+        tbox[0] = root_box
+        n_top = 1
+        nb = N_BINS
+        cnt = np.empty(3 * nb, np.int64)
+        bb = np.empty(18 * nb)
+        rarea = np.empty(nb)
+        rcnt = np.empty(nb, np.int64)
+        cmin = np.empty(3)
+        scale = np.empty(3)
+        tasks = []
+        top_depth = 0
+        queue = [(0, 0, m, root_cb, 0)]
+        while queue:
+            node, s, e, cb, d = queue.pop()
+            top_depth = max(top_depth, d)
+            if e - s <= task_max:
+                tasks.append((node, s, e, cb, d))
+                continue
+            lbox, rbox, lcb, rcb = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+            have = _bin_setup(cb, nb, cmin, scale)
+            if have and e - s >= PARALLEL_BIN_MIN:
+                _bin_range_parallel(pb, s, e, cmin, scale, nb, threads, cnt, bb)
+            elif have:
+                _bin_range(pb, s, e, cmin, scale, nb, cnt, bb)
+            mid = _decide(pb, pid, s, e, tbox[node], cb, nb, cnt, bb, have, rarea, rcnt, cmin, scale,
+                          lbox, rbox, lcb, rcb)
+            if mid < 0:  # only for nodes of at most MAX_LEAF_SIZE faces, which are tasks already
+                tfirst[node] = s
+                tcount[node] = e - s
+                continue
+            if n_top + 2 > top_cap:
+                top_cap *= 2
+                tbox = np.concatenate([tbox, np.empty_like(tbox)])
+                tfirst = np.concatenate([tfirst, np.zeros_like(tfirst)])
+                tcount = np.concatenate([tcount, np.zeros_like(tcount)])
+            left = n_top
+            n_top += 2
+            tfirst[node] = left
+            tcount[node] = 0
+            tbox[left] = lbox
+            tbox[left + 1] = rbox
+            queue.append((left + 1, mid, e, rcb, d + 1))
+            queue.append((left, s, mid, lcb, d + 1))
+
+        # Subtrees below the top, in parallel, each in its own rows after the top ones (2 per face).
+        # Rows a task does not use stay untouched (np.empty: never faulted in); nothing is compacted.
+        n_tasks = len(tasks)
+        tasks.sort(key=lambda x: x[1] - x[2])  # largest first
+        task_node = np.array([x[0] for x in tasks], np.int64)
+        task_s = np.array([x[1] for x in tasks], np.int64)
+        task_e = np.array([x[2] for x in tasks], np.int64)
+        task_cb = np.array([x[3] for x in tasks], np.float64).reshape(n_tasks, 6)
+        task_d = np.array([x[4] for x in tasks], np.int64)
+        cap = n_top + 2 * m
+        nbox = np.empty((cap, 6))
+        nfirst = np.empty(cap, np.int32)
+        ncount = np.empty(cap, np.int32)
+        nbox[:n_top] = tbox[:n_top]
+        nfirst[:n_top] = tfirst[:n_top]
+        ncount[:n_top] = tcount[:n_top]
+        used = np.zeros(n_tasks, np.int64)
+        sub_depth = np.zeros(n_tasks, np.int64)
+        with parallel_chunksize(1):
+            _build_tasks(pb, pid, task_node, task_s, task_e, task_cb, n_top, nbox, nfirst, ncount, used, sub_depth)
+        n_nodes = int(n_top + (used - 1).sum())
+        depth = int(max(top_depth, (task_d + sub_depth).max()))
+        return nbox, nfirst, ncount, n_nodes, depth
+
+    def cast(self, origins, dirs, ok, cull_back=False):
+        """Closest hit of each ray.
+
+        Parameters
+        ----------
+        origins : (N, 3) float64
+        dirs : (N, 3) float64
+            Unit directions (``t`` is then a distance); used exactly as given.
+        ok : (N,) bool
+            Rays to cast; the others report a miss.
+        cull_back : bool
+            Ignore back faces (M-T ``det < 0``).
+
+        Returns
+        -------
+        face_id : (N,) int32
+            Original face id, -1 on a miss.
+        t : (N,) float64
+            ``inf`` on a miss.
+        u, v : (N,) float64
+            Barycentrics of the hit, 0 on a miss.
+        """
+        origins = np.ascontiguousarray(origins, dtype=np.float64)
+        dirs = np.ascontiguousarray(dirs, dtype=np.float64)
+        ok = np.ascontiguousarray(ok, dtype=np.bool_)
+        n = len(origins)
+        if origins.shape != (n, 3) or dirs.shape != (n, 3) or ok.shape != (n,):
+            raise ValueError(f"origins, dirs (N, 3) and ok (N,) expected, got {origins.shape}, {dirs.shape}, "
+                             f"{ok.shape}")
+        out_f = np.full(n, -1, np.int32)
+        out_t = np.full(n, np.inf)
+        out_u = np.zeros(n)
+        out_v = np.zeros(n)
+        args = (self.records, self.record_refs, self.prim_tri, self.prim_face, self.centre, self.half_diag,
+                (WIDTH - 1) * (self.depth + 1) + 2)
+        if n < SORT_MIN_RAYS:
+            order = np.flatnonzero(ok)
+        else:
+            # cast in the order of a spatial key (rays that are not ok: last key, not cast)
+            keys = _ray_keys(origins, dirs, ok, self.centre, self.half_extent)
+            order, m = _counting_sort(keys, (1 << (6 * SORT_BITS)) + 2)
+            order = order[:m]
+        with parallel_chunksize(1):  # chunks of RAY_CHUNK rays, handed out dynamically
+            _cast(*args, origins, dirs, order, bool(cull_back), out_f, out_t, out_u, out_v)
+        return out_f, out_t, out_u, out_v
