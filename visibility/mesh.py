@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from numba import njit, prange
 
 
 class MeshError(ValueError):
@@ -50,7 +51,7 @@ class Mesh:
     @property
     def bounds(self) -> np.ndarray:
         """(2, 3) float64, min and max corner of the vertices used by faces."""
-        used = self.vertices[np.unique(self.faces)] if len(self.faces) else self.vertices
+        used = self.vertices[_used_vertices(self.faces, len(self.vertices))] if len(self.faces) else self.vertices
         return np.stack([used.min(axis=0), used.max(axis=0)])
 
     def relative_to(self, origin) -> np.ndarray:
@@ -59,6 +60,34 @@ class Mesh:
 
     def to_trimesh(self) -> trimesh.Trimesh:
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+
+@njit(cache=True, parallel=True)
+def _zero_area(vertices, faces):
+    """(F,) bool: faces of exactly zero area in float64, (B-A) x (C-A) == 0 relative to their first vertex.
+
+    Any face with a non-zero cross product can be hit, and M-T decides thin ones by its own test; these
+    cannot, so the engine skips them and counts them.
+    """
+    out = np.empty(faces.shape[0], np.bool_)
+    for f in prange(faces.shape[0]):
+        a = vertices[faces[f, 0]]
+        b = vertices[faces[f, 1]]
+        c = vertices[faces[f, 2]]
+        e1x, e1y, e1z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        e2x, e2y, e2z = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        out[f] = nx == 0.0 and ny == 0.0 and nz == 0.0
+    return out
+
+
+def _used_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """(V,) bool, vertices some face uses (a scatter, O(F): np.unique would sort 3F indices)."""
+    used = np.zeros(n_vertices, dtype=bool)
+    used[faces.ravel()] = True
+    return used
 
 
 def _from_arrays(vertices, faces, source) -> Mesh:
@@ -75,16 +104,12 @@ def _from_arrays(vertices, faces, source) -> Mesh:
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise MeshError(f"face indices out of range [0, {len(vertices)}): min {faces.min()}, max {faces.max()}",
                         source)
-    used = np.unique(faces)
+    used = _used_vertices(faces, len(vertices))
     if not np.all(np.isfinite(vertices[used])):
         raise MeshError("vertices have NaN or inf coordinates", source)
-    faces = faces.astype(np.int32)
-    tri = vertices[faces]
-    # Degenerate means exactly zero area in float64 relative to the face's own first vertex:
-    # any face with a non-zero cross product can be hit, and M-T handles thin ones by its own test.
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    degenerate = ~np.any(cross != 0, axis=1)
-    return Mesh(np.ascontiguousarray(vertices), np.ascontiguousarray(faces), degenerate, source)
+    faces = np.ascontiguousarray(faces, dtype=np.int32)
+    vertices = np.ascontiguousarray(vertices)
+    return Mesh(vertices, faces, _zero_area(vertices, faces), source)
 
 
 def load_mesh(mesh) -> Mesh:
