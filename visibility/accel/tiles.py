@@ -38,6 +38,7 @@ from numba import njit, prange
 
 from calib.rays import normalized_to_ray, pixel_to_normalized
 
+from ..kernels.methods import DEFAULT_METHOD, dtype_of, method_code, method_hit
 from ..kernels.mt import intersect
 
 TILE = 8
@@ -437,6 +438,183 @@ def cast_scattered_cells(verts, faces, box, zmin, edges, cell_start, cell_faces,
                     _write(pix_list[p0 + q], bf[q], bt[q], bu[q], bv[q], rd[q, 3], out_f, out_t, out_depth, out_bary)
 
 
+# ------------------------------------------------------------------ the other methods, same loops
+# The two kernels below are the two above with the engine's kernel replaced by ``methods.method_hit``
+# (an integer code, one predictable branch per pair) on vertices and rays in the method's precision. The
+# default configuration (``moller_trumbore_watertight``, float64) never runs them: it keeps the kernels
+# above, unchanged, so its results and its speed do not depend on the other methods existing.
+# Binning, boxes, pretest, early outs and rays are the same, so the chart compares kernels only.
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def cast_pinhole_tiles_method(verts, verts_cam, faces, box, zmin, edges, cell_start, cell_faces, nx, ny, width,
+                              height, fx, skew, cx, fy, cy, R, cull_back, code, out_f, out_t, out_depth, out_bary):
+    """``cast_pinhole_tiles`` with the method ``code``; ``verts``/``verts_cam`` (world axes / camera frame,
+    relative to the centre) in the method's precision, which the rays are rounded to as well."""
+    max_list = 0
+    for c in range(cell_start.shape[0] - 1):
+        max_list = max(max_list, cell_start[c + 1] - cell_start[c])
+    n_px = TILE * TILE
+    for row in prange(ny):
+        bt = np.empty(n_px)
+        bf = np.empty(n_px, np.int32)
+        bu = np.empty(n_px)
+        bv = np.empty(n_px)
+        rd = np.empty((n_px, 4))
+        rf = np.empty((n_px, 6), verts.dtype)
+        lst = np.empty(max(max_list, 1), np.int32)
+        ty = row * TILE
+        th = min(TILE, height - ty)
+        for col in range(nx):
+            c = row * nx + col
+            s0 = cell_start[c]
+            s1 = cell_start[c + 1]
+            tx = col * TILE
+            tw = min(TILE, width - tx)
+            if s0 == s1:
+                for j in range(th):
+                    for i in range(tw):
+                        _write_miss((ty + j) * width + tx + i, out_f, out_t, out_depth, out_bary)
+                continue
+            for j in range(th):
+                for i in range(tw):
+                    q = j * TILE + i
+                    x, y = pixel_to_normalized(float(tx + i), float(ty + j), fx, skew, cx, fy, cy)
+                    _, _, cz, wx, wy, wz = normalized_to_ray(x, y, R)
+                    rd[q, 0] = wx
+                    rd[q, 1] = wy
+                    rd[q, 2] = wz
+                    rd[q, 3] = cz
+                    rf[q, 0] = wx
+                    rf[q, 1] = wy
+                    rf[q, 2] = wz
+                    rf[q, 3] = x
+                    rf[q, 4] = y
+                    rf[q, 5] = cz
+                    bt[q] = np.inf
+                    bf[q] = -1
+            n = _sort_by_zmin(cell_faces, s0, s1, zmin, lst)
+            zmax_tile = np.inf
+            for k in range(n):
+                f = lst[k]
+                if k % TILE_FULL_CHECK == 0 and zmax_tile == np.inf:
+                    zmax_tile = _tile_zmax(bt, rd, tw, th)
+                if zmin[f] * (1.0 - EARLY_OUT_REL) > zmax_tile:
+                    break
+                i0 = max(int(np.ceil(box[f, 0])), tx)
+                i1 = min(int(np.floor(box[f, 1])), tx + tw - 1)
+                j0 = max(int(np.ceil(box[f, 2])), ty)
+                j1 = min(int(np.floor(box[f, 3])), ty + th - 1)
+                if i0 > i1 or j0 > j1:
+                    continue
+                zf = zmin[f] * (1.0 - EARLY_OUT_REL)
+                a = verts[faces[f, 0]]
+                b = verts[faces[f, 1]]
+                cc = verts[faces[f, 2]]
+                pa = verts_cam[faces[f, 0]]
+                pb = verts_cam[faces[f, 1]]
+                pc = verts_cam[faces[f, 2]]
+                for j in range(j0, j1 + 1):
+                    for i in range(i0, i1 + 1):
+                        q = (j - ty) * TILE + (i - tx)
+                        if zf > bt[q] * rd[q, 3]:
+                            continue
+                        if not _pretest(edges, f, float(i), float(j)):
+                            continue
+                        t, u, v = method_hit(code, a[0], a[1], a[2], b[0], b[1], b[2], cc[0], cc[1], cc[2],
+                                             pa, pb, pc, rf[q, 0], rf[q, 1], rf[q, 2], rf[q, 3], rf[q, 4],
+                                             rf[q, 5], cull_back)
+                        if t < bt[q] or (t == bt[q] and t < np.inf and f < bf[q]):
+                            bt[q] = t
+                            bf[q] = f
+                            bu[q] = u
+                            bv[q] = v
+            for j in range(th):
+                for i in range(tw):
+                    q = j * TILE + i
+                    p = (ty + j) * width + tx + i
+                    if bf[q] >= 0:
+                        _write(p, bf[q], bt[q], bu[q], bv[q], rd[q, 3], out_f, out_t, out_depth, out_bary)
+                    else:
+                        _write_miss(p, out_f, out_t, out_depth, out_bary)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def cast_scattered_cells_method(verts, verts_cam, faces, box, zmin, edges, cell_start, cell_faces, pix_start,
+                                pix_list, pix_uv, xy, R, cull_back, code, out_f, out_t, out_depth, out_bary):
+    """``cast_scattered_cells`` with the method ``code`` (see ``cast_pinhole_tiles_method``)."""
+    n_cells = cell_start.shape[0] - 1
+    max_list = 1
+    max_pix = 1
+    for c in range(n_cells):
+        max_list = max(max_list, cell_start[c + 1] - cell_start[c])
+        max_pix = max(max_pix, pix_start[c + 1] - pix_start[c])
+    n_chunks = min(n_cells, 256)
+    for chunk in prange(n_chunks):
+        bt = np.empty(max_pix)
+        bf = np.empty(max_pix, np.int32)
+        bu = np.empty(max_pix)
+        bv = np.empty(max_pix)
+        rd = np.empty((max_pix, 4))
+        rf = np.empty((max_pix, 6), verts.dtype)
+        lst = np.empty(max_list, np.int32)
+        for c in range(chunk, n_cells, n_chunks):
+            s0 = cell_start[c]
+            s1 = cell_start[c + 1]
+            p0 = pix_start[c]
+            p1 = pix_start[c + 1]
+            if s0 == s1 or p0 == p1:
+                continue
+            m = p1 - p0
+            for q in range(m):
+                p = pix_list[p0 + q]
+                _, _, cz, wx, wy, wz = normalized_to_ray(xy[p, 0], xy[p, 1], R)
+                rd[q, 0] = wx
+                rd[q, 1] = wy
+                rd[q, 2] = wz
+                rd[q, 3] = cz
+                rf[q, 0] = wx
+                rf[q, 1] = wy
+                rf[q, 2] = wz
+                rf[q, 3] = xy[p, 0]
+                rf[q, 4] = xy[p, 1]
+                rf[q, 5] = cz
+                bt[q] = np.inf
+                bf[q] = -1
+            n = _sort_by_zmin(cell_faces, s0, s1, zmin, lst)
+            for k in range(n):
+                f = lst[k]
+                zf = zmin[f] * (1.0 - EARLY_OUT_REL)
+                a = verts[faces[f, 0]]
+                b = verts[faces[f, 1]]
+                cc = verts[faces[f, 2]]
+                pa = verts_cam[faces[f, 0]]
+                pb = verts_cam[faces[f, 1]]
+                pc = verts_cam[faces[f, 2]]
+                u0, u1, v0, v1 = box[f, 0], box[f, 1], box[f, 2], box[f, 3]
+                for q in range(m):
+                    p = pix_list[p0 + q]
+                    x = pix_uv[p, 0]
+                    y = pix_uv[p, 1]
+                    if x < u0 or x > u1 or y < v0 or y > v1:
+                        continue
+                    if zf > bt[q] * rd[q, 3]:
+                        continue
+                    if not _pretest(edges, f, x, y):
+                        continue
+                    t, u, v = method_hit(code, a[0], a[1], a[2], b[0], b[1], b[2], cc[0], cc[1], cc[2],
+                                         pa, pb, pc, rf[q, 0], rf[q, 1], rf[q, 2], rf[q, 3], rf[q, 4], rf[q, 5],
+                                         cull_back)
+                    if t < bt[q] or (t == bt[q] and t < np.inf and f < bf[q]):
+                        bt[q] = t
+                        bf[q] = f
+                        bu[q] = u
+                        bv[q] = v
+            for q in range(m):
+                if bf[q] >= 0:
+                    _write(pix_list[p0 + q], bf[q], bt[q], bu[q], bv[q], rd[q, 3], out_f, out_t, out_depth, out_bary)
+
+
 @njit(cache=True)
 def face_pixel_counts(face_id, n_faces):
     """Sorted visible face ids and their pixel counts from a flat face-id image."""
@@ -449,7 +627,8 @@ def face_pixel_counts(face_id, n_faces):
     return faces.astype(np.int64), counts[faces]
 
 
-def cast_camera(verts_rel, faces, face_ok, R, K, width, height, xy=None, valid=None, cull_back=False):
+def cast_camera(verts_rel, faces, face_ok, R, K, width, height, xy=None, valid=None, cull_back=False,
+                method=DEFAULT_METHOD, precision="float64", default_kernels=True):
     """Closest hits of every pixel ray of one camera.
 
     Parameters
@@ -467,11 +646,23 @@ def cast_camera(verts_rel, faces, face_ok, R, K, width, height, xy=None, valid=N
         distortion, whose rays are made on the fly from K.
     valid : (H*W,) bool, optional
         Rays that exist (with ``xy``); invalid rays never hit.
+    method : str
+        Ray/triangle method, a name of ``visibility.kernels.methods.METHODS``; the engine's own kernel
+        (``moller_trumbore_watertight``) by default.
+    precision : {"float64", "float32"}
+        The method's arithmetic. float32 rounds the camera-relative float64 vertices and the float64 rays.
+        The default pair runs the default kernels; any other runs the ``*_method`` kernels, same loops.
+    default_kernels : bool
+        False sends even the default pair through the ``*_method`` kernels (same bits, tested), so that a
+        comparison of methods compares kernels in one loop.
 
     Returns
     -------
     face_id (N,) int32, t (N,) float64, depth_z (N,) float32, bary (N, 2) float32, stats dict
     """
+    code = method_code(method)
+    dtype = dtype_of(precision)
+    default = default_kernels and code == method_code(DEFAULT_METHOD) and precision == "float64"
     n = width * height
     if xy is None:  # the pinhole kernel writes every pixel
         out_f, out_t = np.empty(n, np.int32), np.empty(n)
@@ -484,14 +675,22 @@ def cast_camera(verts_rel, faces, face_ok, R, K, width, height, xy=None, valid=N
     scale = float(np.abs(points_cam).max()) if len(points_cam) else 1.0
     fx, skew, cx, fy, cy = (float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2]))
     box, zmin, keep, edges = face_boxes(points_cam, faces, face_ok, fx, skew, cx, fy, cy, CLIP_Z_REL * scale)
+    if not default:  # the method's own copies, rounded from the float64 relative geometry
+        verts_m = np.ascontiguousarray(verts_rel, dtype=dtype)
+        verts_cam_m = np.ascontiguousarray(points_cam, dtype=dtype)
     cell_faces = np.zeros(0, np.int32)
     if xy is None:
         nx = -(-width // TILE)
         ny = -(-height // TILE)
         # pixel centres sit at integers; tile k covers [k*TILE - 0.5, (k+1)*TILE - 0.5)
         start, cell_faces = bin_faces(box, keep, -0.5, -0.5, float(TILE), nx, ny)
-        cast_pinhole_tiles(verts_rel, faces, box, zmin, edges, start, cell_faces, nx, ny, width, height,
-                           fx, skew, cx, fy, cy, R, cull_back, out_f, out_t, out_depth, out_bary)
+        if default:
+            cast_pinhole_tiles(verts_rel, faces, box, zmin, edges, start, cell_faces, nx, ny, width, height,
+                               fx, skew, cx, fy, cy, R, cull_back, out_f, out_t, out_depth, out_bary)
+        else:
+            cast_pinhole_tiles_method(verts_m, verts_cam_m, faces, box, zmin, edges, start, cell_faces, nx, ny,
+                                      width, height, fx, skew, cx, fy, cy, R, cull_back, code,
+                                      out_f, out_t, out_depth, out_bary)
         path = "tiles/pinhole"
     else:
         xy = np.ascontiguousarray(xy, dtype=np.float64)
@@ -511,8 +710,14 @@ def cast_camera(verts_rel, faces, face_ok, R, K, width, height, xy=None, valid=N
             ny = int(np.floor((hi[1] - lo[1]) / cell)) + 1
             start, cell_faces = bin_faces(box, keep, lo[0], lo[1], cell, nx, ny)
             pstart, plist = sort_pixels_into_cells(pix_uv, good, lo[0], lo[1], cell, nx, ny)
-            cast_scattered_cells(verts_rel, faces, box, zmin, edges, start, cell_faces, pstart, plist, pix_uv, xy, R,
-                                 cull_back, out_f, out_t, out_depth, out_bary)
+            if default:
+                cast_scattered_cells(verts_rel, faces, box, zmin, edges, start, cell_faces, pstart, plist, pix_uv,
+                                     xy, R, cull_back, out_f, out_t, out_depth, out_bary)
+            else:
+                cast_scattered_cells_method(verts_m, verts_cam_m, faces, box, zmin, edges, start, cell_faces,
+                                            pstart, plist, pix_uv, xy, R, cull_back, code,
+                                            out_f, out_t, out_depth, out_bary)
         path = "tiles/distorted"
-    stats = {"path": path, "faces_in_view": int(keep.sum()), "candidate_pairs": int(len(cell_faces))}
+    stats = {"path": path, "method": method, "precision": precision, "faces_in_view": int(keep.sum()),
+             "candidate_pairs": int(len(cell_faces))}
     return out_f, out_t, out_depth, out_bary, stats
