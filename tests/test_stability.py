@@ -3,10 +3,10 @@
 Every case is seeded geometry from ``visibility.kernels.cases`` or a small engine scene; each is measured
 once for every method x precision (module fixture ``table``) as failures / trials. The default
 configuration must show zero failures in every case; the other configurations' rates are recorded in
-docs/methods.md and held only loosely here (watertight never leaks; the known-weak methods do fail where
+README.md (section "Ray/triangle methods") and held only loosely here (watertight never leaks; the known-weak methods do fail where
 they are known to), so the suite shows it can tell methods apart.
 
-    python tests/test_stability.py          # prints the table as markdown (docs/methods.md)
+    python tests/test_stability.py          # prints the table as markdown (README.md (section "Ray/triangle methods"))
 """
 
 from __future__ import annotations

@@ -48,6 +48,7 @@ CLIP_Z_REL = 1e-12
 EARLY_OUT_REL = 1e-12
 EDGE_PRETEST_PX = 1e-4
 TILE_FULL_CHECK = 4
+SORT_INSERTION_MAX = 48
 EDGE_PRETEST_REL = 1e-9
 EDGE_PRETEST_MIN_PX = 1e-6
 
@@ -207,8 +208,15 @@ def bin_faces(box, keep, x0, y0, cell, nx, ny):
 
 @njit(cache=True, inline="always")
 def _sort_by_zmin(cell_faces, s0, s1, zmin, lst):
-    """Copy the cell's faces into ``lst``, nearest first (insertion sort: cell lists are short)."""
+    """Copy the cell's faces into ``lst``, nearest first. Short lists (the common case) by insertion sort;
+    long ones (a dense mesh seen small puts thousands of faces in one tile) by argsort, to stay O(n log n).
+    The order among equal ``zmin`` does not matter: the closest-hit rule breaks ties by face id."""
     n = s1 - s0
+    if n > SORT_INSERTION_MAX:
+        order = np.argsort(zmin[cell_faces[s0:s1]])
+        for i in range(n):
+            lst[i] = cell_faces[s0 + order[i]]
+        return n
     for i in range(n):
         f = cell_faces[s0 + i]
         key = zmin[f]
@@ -296,7 +304,6 @@ def cast_pinhole_tiles(verts, faces, box, zmin, edges, cell_start, cell_faces, n
                     bt[q] = np.inf
                     bf[q] = -1
             n = _sort_by_zmin(cell_faces, s0, s1, zmin, lst)
-            n_tile = th * tw
             zmax_tile = np.inf
             for k in range(n):
                 f = lst[k]

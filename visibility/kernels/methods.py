@@ -381,7 +381,7 @@ def method_pairs(code, a, b, c, pa, pb, pc, d, xy, ray_z, cull_back):
 
 
 # ------------------------------------------------------------------- model no more than the scene needs
-#: Measured on this project's 2-core machines (docs/methods.md): float32 is no faster than float64, in the
+#: Measured on this project's 2-core machines (README.md (section "Ray/triangle methods")): float32 is no faster than float64, in the
 #: engine (same Mrays per CPU-second within noise) or in the kernels alone (same pairs/s, single thread):
 #: numba emits scalar code, and a scalar float32 multiply costs what a float64 one does. The float32 variants
 #: also fail stability cases float64 passes (grazing depth, slivers, tiny far triangles). So the default

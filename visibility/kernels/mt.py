@@ -26,6 +26,10 @@ Numeric policy
   million times that, so a ray on an edge is decided by the watertight test in *every* face that shares
   the edge, while only rays within ~1e-7 of an edge (a negligible share of pixels) pay for it.
 
+- **t_min is 0, exclusive.** Any ``t > 0`` is a hit, so a ray that starts exactly on a surface may report
+  that surface; callers that cast from surface points (shadow or occlusion rays) offset the origin or
+  compare against a tolerance, as ``visibility.points`` does.
+
 Rays are unit length where the callers make them so; ``t`` is then a distance.
 """
 

@@ -42,7 +42,7 @@ def mt_all_pairs(origins, directions, tri, cull_back=False):
         Q = np.cross(S, E1)
         v = np.einsum("nfk,nfk->nf", D, Q) / det
         t = np.einsum("nfk,nfk->nf", E2, Q) / det
-    ok = (det != 0) & (t > 0) & (u >= 0) & (v >= 0) & (u + v <= 1)
+        ok = (det != 0) & (t > 0) & (u >= 0) & (v >= 0) & (u + v <= 1)
     if cull_back:
         ok &= det > 0
     return np.where(ok, t, np.inf), np.where(ok, u, 0.0), np.where(ok, v, 0.0)
