@@ -73,7 +73,7 @@ class Scene:
             Ray/triangle method (``visibility.kernels.methods.METHODS``); the engine's own,
             ``moller_trumbore_watertight``, by default.
         precision : {"float64", "float32"}, optional
-            The method's arithmetic; by default ``methods.default_precision`` (see docs/methods.md).
+            The method's arithmetic; by default ``methods.default_precision`` (see README, "Ray/triangle methods").
 
         Returns
         -------
