@@ -23,7 +23,7 @@ import trimesh
 
 from calib import Camera, load_cameras
 from visibility import Scene, demo, outputs
-from visibility.batch import (BatchOptions, View, across_views, make_views, run_batch, view_hash,
+from visibility.batch import (BatchOptions, CastOptions, View, across_views, make_views, run_batch, view_hash,
                               viewing_angles_deg)
 from visibility.mesh import load_mesh
 from visibility.points import visible_points
@@ -240,14 +240,16 @@ def test_changed_options_change_every_hash(fox_cams, cow_path):
 
     views = make_views(fox_cams[:3])
     sha = mesh_hash(mesh)
-    count = [view_hash(sha, v, "count") for v in views]
+    count = [view_hash(sha, v, CastOptions("count")) for v in views]
     assert len(set(count)) == 3
-    assert not set(count) & {view_hash(sha, v, "cull") for v in views}
+    assert not set(count) & {view_hash(sha, v, CastOptions("cull")) for v in views}
+    assert not set(count) & {view_hash(sha, v, CastOptions("count", "watertight")) for v in views}
+    assert not set(count) & {view_hash(sha, v, CastOptions("count", None, "float32")) for v in views}
     moved = mesh.vertices.copy()
     moved[0, 0] += 1e-9
     sha2 = mesh_hash(load_mesh((moved, mesh.faces)))
-    assert not set(count) & {view_hash(sha2, v, "count") for v in views}
-    assert [view_hash(sha, v, "count") for v in make_views(fox_cams[:3])] == count
+    assert not set(count) & {view_hash(sha2, v, CastOptions("count")) for v in views}
+    assert [view_hash(sha, v, CastOptions("count")) for v in make_views(fox_cams[:3])] == count
 
 
 def test_kill_9_mid_run_then_resume_matches_uninterrupted(tmp_path, fox_local, cow_path, fox_path):

@@ -313,3 +313,26 @@ def test_python_dash_m(tmp_path):
                          env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
     assert res.returncode == 0, res.stderr
     assert len(res.stdout.splitlines()) == 7
+
+
+def test_run_with_another_method_and_precision(tmp_path):
+    """--method/--precision reach the engine: the demo's first view at 1/8 scale, watertight float32 vs the
+    default, same visible faces up to ties on shared edges; an unknown method is a usage error (status 2)."""
+    def run(*extra):
+        out = tmp_path / ("_".join(extra) or "default")
+        res = subprocess.run([sys.executable, "-m", "visibility", "run", "--out", str(out), "--scale", "0.125",
+                              "--quiet", *extra], capture_output=True, text=True)
+        return res, out
+
+    res, out_default = run()
+    assert res.returncode == 0, res.stderr
+    res, out_wt = run("--method", "watertight", "--precision", "float32")
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out_wt / "summary.json").read_text())
+    assert summary["options"]["method"] == "watertight" and summary["options"]["precision"] == "float32"
+    view = sorted(p.name for p in out_default.iterdir() if p.is_dir())[0]
+    a = np.loadtxt(out_default / view / "visible_faces.txt", dtype=int)
+    b = np.loadtxt(out_wt / view / "visible_faces.txt", dtype=int)
+    assert len(set(a) ^ set(b)) <= 0.01 * len(a)
+    res, _ = run("--method", "nonsense")
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1

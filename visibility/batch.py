@@ -42,6 +42,7 @@ import numpy as np
 
 
 from . import outputs
+from .kernels.methods import METHODS
 from .mesh import Mesh, load_mesh
 from .scene import BACKFACE_MODES, Scene
 
@@ -91,9 +92,24 @@ class View:
     hash: str = ""
 
 
+@dataclass(frozen=True)
+class CastOptions:
+    """What the engine is asked for each view: back faces, ray/triangle method and precision (None: the
+    engine's default, see README "Ray/triangle methods")."""
+
+    backface: str = "count"
+    method: str | None = None
+    precision: str | None = None
+
+    def record(self) -> dict:
+        return {"backface": self.backface, "method": self.method, "precision": self.precision}
+
+
 @dataclass
 class BatchOptions:
     backface: str = "count"
+    method: str | None = None
+    precision: str | None = None
     images: str | None = None
     min_pixels: int = 1
     max_angle_deg: float = 180.0
@@ -101,6 +117,10 @@ class BatchOptions:
     dask: str | None = None
     progress: bool = True
     extra: dict = field(default_factory=dict)  # recorded in summary.json only
+
+    @property
+    def cast(self) -> CastOptions:
+        return CastOptions(self.backface, self.method, self.precision)
 
 
 def mesh_hash(mesh: Mesh) -> str:
@@ -125,11 +145,11 @@ def _file_sha256(path) -> str:
     return h.hexdigest()
 
 
-def view_hash(mesh_sha: str, view: View, backface: str) -> str:
+def view_hash(mesh_sha: str, view: View, cast: CastOptions) -> str:
     """Input hash of one view: everything its files depend on."""
     h = hashlib.sha256()
     h.update(json.dumps({
-        "format": OUTPUT_FORMAT, "mesh": mesh_sha, "name": view.name, "backface": backface,
+        "format": OUTPUT_FORMAT, "mesh": mesh_sha, "name": view.name, **cast.record(),
         "camera": {k: np.asarray(v).tobytes().hex() if k in ("K", "dist", "R", "t") else v
                    for k, v in camera_record(view.camera).items()},
         "photo": _file_sha256(view.photo) if view.photo else None,
@@ -186,13 +206,13 @@ def _timing_stats(stats: dict) -> tuple[dict, dict]:
     return timings, rest
 
 
-def process_view(scene: Scene, view: View, out_dir, backface: str) -> dict:
+def process_view(scene: Scene, view: View, out_dir, cast: CastOptions) -> dict:
     """Cast one view, write its files and then its done-marker; return the marker and the face counts."""
     view_dir = Path(out_dir) / view.name
     view_dir.mkdir(parents=True, exist_ok=True)
     outputs.clear_view(view_dir)
     t0 = time.perf_counter()
-    hits = scene.cast(view.camera, backface)
+    hits = scene.cast(view.camera, cast.backface, cast.method, cast.precision)
     t1 = time.perf_counter()
     photo, warning = None, None
     if view.photo:
@@ -244,9 +264,9 @@ def _pool_init(mesh: Mesh, threads: int | None) -> None:
     _WORKER["threads"] = threads
 
 
-def _pool_task(view: View, out_dir: str, backface: str) -> dict:
+def _pool_task(view: View, out_dir: str, cast: CastOptions) -> dict:
     _set_threads(_WORKER["threads"])
-    return process_view(_WORKER["scene"], view, out_dir, backface)
+    return process_view(_WORKER["scene"], view, out_dir, cast)
 
 
 # -------------------------------------------------------------------------------------------- dask
@@ -256,14 +276,14 @@ _DASK_SCENES: dict = {}
 DASK_CONNECT_TIMEOUT = "15s"
 
 
-def _dask_task(mesh: Mesh, mesh_sha: str, view: View, out_dir: str, backface: str, threads) -> dict:
+def _dask_task(mesh: Mesh, mesh_sha: str, view: View, out_dir: str, cast: CastOptions, threads) -> dict:
     """One view on a Dask worker. The scattered mesh arrives once per worker; its Scene is kept here."""
     scene = _DASK_SCENES.get(mesh_sha)
     if scene is None:
         _DASK_SCENES.clear()
         scene = _DASK_SCENES[mesh_sha] = Scene(mesh)
     _set_threads(threads)
-    return process_view(scene, view, out_dir, backface)
+    return process_view(scene, view, out_dir, cast)
 
 
 def _dask_client(address: str):
@@ -317,7 +337,7 @@ def _run_views(scene: Scene, mesh_sha: str, todo: list[View], out_dir: Path, opt
             from dask.distributed import as_completed as dask_completed
 
             mesh_future = client.scatter(scene.mesh, broadcast=True, hash=False)
-            futures = {client.submit(_dask_task, mesh_future, mesh_sha, v, str(out_dir), opts.backface, threads,
+            futures = {client.submit(_dask_task, mesh_future, mesh_sha, v, str(out_dir), opts.cast, threads,
                                      key=f"visibility-view-{v.hash[:16]}-{v.index}", pure=False): v for v in todo}
             for fut in dask_completed(futures):
                 take(futures[fut], fut.result())
@@ -331,7 +351,7 @@ def _run_views(scene: Scene, mesh_sha: str, todo: list[View], out_dir: Path, opt
         threads = max(1, (os.cpu_count() or 1) // opts.workers)
         with ProcessPoolExecutor(max_workers=opts.workers, mp_context=multiprocessing.get_context("spawn"),
                                  initializer=_pool_init, initargs=(scene.mesh, threads)) as pool:
-            futures = {pool.submit(_pool_task, v, str(out_dir), opts.backface): v for v in todo}
+            futures = {pool.submit(_pool_task, v, str(out_dir), opts.cast): v for v in todo}
             try:
                 for fut in as_completed(futures):
                     take(futures[fut], fut.result())
@@ -341,7 +361,7 @@ def _run_views(scene: Scene, mesh_sha: str, todo: list[View], out_dir: Path, opt
                 raise
     else:
         for v in todo:
-            take(v, process_view(scene, v, out_dir, opts.backface))
+            take(v, process_view(scene, v, out_dir, opts.cast))
     return results
 
 
@@ -455,6 +475,10 @@ def run_batch(mesh, cameras, out_dir, options: BatchOptions | None = None, selec
     opts = options or BatchOptions()
     if opts.backface not in BACKFACE_MODES:
         raise BatchError(f"backface must be one of {BACKFACE_MODES}, got {opts.backface!r}")
+    if opts.method is not None and opts.method not in METHODS:
+        raise BatchError(f"method must be one of {', '.join(METHODS)}, got {opts.method!r}")
+    if opts.precision not in (None, "float32", "float64"):
+        raise BatchError(f"precision must be float32 or float64, got {opts.precision!r}")
     if opts.workers < 1:
         raise BatchError(f"workers must be >= 1, got {opts.workers}")
     t_start = time.perf_counter()
@@ -467,7 +491,7 @@ def run_batch(mesh, cameras, out_dir, options: BatchOptions | None = None, selec
     sha = mesh_hash(mesh)
     views = make_views(cameras, select, opts.images)
     for v in views:
-        v.hash = view_hash(sha, v, opts.backface)
+        v.hash = view_hash(sha, v, opts.cast)
 
     dones: dict = {}
     for v in views:
@@ -506,7 +530,7 @@ def run_batch(mesh, cameras, out_dir, options: BatchOptions | None = None, selec
         "mesh": {"source": mesh_source or mesh.source, "sha256": sha, "faces": mesh.n_faces,
                  "vertices": int(len(mesh.vertices)), "degenerate_faces": mesh.n_degenerate},
         "calibration": {"source": calib_source, "cameras": len(cameras)},
-        "options": {"backface": opts.backface, "images": opts.images, "min_pixels": opts.min_pixels,
+        "options": {**opts.cast.record(), "images": opts.images, "min_pixels": opts.min_pixels,
                     "max_angle_deg": opts.max_angle_deg, **opts.extra},
         "views": entries,
         "across_views": {

@@ -11,6 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from .kernels.methods import METHODS
+
 #: ``visibility cameras`` measures the round-trip error on every ROUNDTRIP_STEP-th row and column.
 ROUNDTRIP_STEP = 4
 
@@ -91,6 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--views", nargs="+", metavar="NAME", help="only these views (calibration or directory names)")
     run.add_argument("--backface", choices=("count", "cull"), default="count",
                      help="back faces are hit (count, default) or ignored (cull)")
+    run.add_argument("--method", choices=tuple(METHODS), default=None,
+                     help="ray/triangle method (default: the engine's moller_trumbore_watertight; see README)")
+    run.add_argument("--precision", choices=("float64", "float32"), default=None,
+                     help="the method's arithmetic (default: float64, see README \"Model no more than the scene needs\")")
     run.add_argument("--images", metavar="DIR", help="photos to draw the overlays over (looked up by view name)")
     run.add_argument("--poses", "--pose", metavar="FILE",
                      help="place the calibration at each pose of FILE (text: 16 numbers a line; JSON; NPY)")
@@ -195,7 +201,7 @@ def cmd_run(args) -> int:
     from .batch import BatchError, BatchOptions, run_batch
 
     cameras, calib_source, mesh, mesh_source = _load_inputs(args)
-    opts = BatchOptions(backface=args.backface, images=args.images, min_pixels=args.min_pixels,
+    opts = BatchOptions(backface=args.backface, method=args.method, precision=args.precision, images=args.images, min_pixels=args.min_pixels,
                         max_angle_deg=args.max_angle, workers=args.workers, dask=args.dask,
                         progress=not args.quiet,
                         extra={"scale": args.scale, "poses": args.poses, "look_at": args.look_at})
