@@ -133,20 +133,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_check(sub) -> None:
-    """Wire ``visibility check`` from ``visibility.cli_check``; a stub naming the reason if it cannot load."""
-    try:
-        from .cli_check import add_check_parser, run_check
-    except Exception as exc:  # noqa: BLE001 - any failure to load must leave the other commands working
-        reason = f"{type(exc).__name__}: {exc}"
-        stub = sub.add_parser("check", help="engine against rasterizer (unavailable)", add_help=True)
-        stub.add_argument("rest", nargs=argparse.REMAINDER)
-        stub.set_defaults(func=lambda args: _fail(f"visibility check is unavailable ({reason})"))
-        return
-    check = add_check_parser(sub)
-    if check is None:
-        check = sub.choices.get("check")
-    if check is not None and check.get_default("func") is None:
-        check.set_defaults(func=run_check)
+    """Wire ``visibility check`` (its arguments and its run live in ``visibility.cli_check``)."""
+    from .cli_check import add_check_parser, run_check
+
+    add_check_parser(sub).set_defaults(func=run_check)
 
 
 # ----------------------------------------------------------------------------------------- commands
