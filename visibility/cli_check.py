@@ -11,15 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0.0 < value <= 16.0:
-        raise argparse.ArgumentTypeError(f"must be within (0, 16], got {value:g}")
-    return value
+from .cli import _scale  # the same (0, 16] factor as `visibility run --scale`
 
 
 def add_check_parser(subparsers) -> argparse.ArgumentParser:
@@ -37,9 +29,9 @@ def add_check_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--views", nargs="+", metavar="NAME", help="only these views (calibration or directory names)")
     p.add_argument("--backface", choices=("count", "cull"), default="count",
                    help="back faces are hit (count, default) or ignored (cull), by both methods")
-    p.add_argument("--scale", type=_positive_float, default=1.0,
+    p.add_argument("--scale", type=_scale, default=1.0,
                    help="check at this fraction of each camera's resolution (K scaled; default 1)")
-    p.add_argument("--oversample", type=_positive_float, default=1.0,
+    p.add_argument("--oversample", type=_scale, default=1.0,
                    help="distorted cameras: finer rasterizer canvas, this many times the default (default 1)")
     p.set_defaults(func=run_check)
     return p
