@@ -10,7 +10,7 @@ from numba import njit
 from calib import Camera
 from visibility import Scene
 from visibility.accel import tiles
-from visibility.kernels import mt
+from visibility.kernels import cases, mt
 from visibility.kernels.reference import closest_hits, mt_all_pairs
 from visibility.mesh import load_mesh
 
@@ -20,7 +20,6 @@ TIE_REL = 1e-9
 
 CLOSED_MESHES = ["cow.obj", "fandisk.obj", "homer.obj", "nefertiti.obj", "rocker-arm.obj"]
 GEO_OFFSET = np.array([5e5, 5e6, 100.0])
-MIN_INCIDENCE_COS = 0.01
 
 
 def unit_mesh(path, size=1.0):
@@ -145,32 +144,8 @@ def test_georeferenced_offset_gives_same_face_ids(mesh_dir):
 
 # ---------------------------------------------------------------------------------- watertight
 def edge_and_vertex_targets(v, f, origin, points_per_edge, rng):
-    """Points on shared edges and at vertices where a ray from ``origin`` crosses the surface: every face
-    incident to the point faces the origin (the ray passes from one side of all of them to the other), at
-    more than ``MIN_INCIDENCE_COS`` from grazing (so a target rounded by 1e-9 moves the hit by < 1e-7)."""
-    tri = v[f]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    to_origin = origin - tri[:, 0]
-    cos = np.einsum("ij,ij->i", n, to_origin) / (np.linalg.norm(n, axis=1) * np.linalg.norm(to_origin, axis=1))
-    front = cos > MIN_INCIDENCE_COS
-    # undirected edges and their two faces (closed manifold meshes: exactly two)
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    face_of = np.tile(np.arange(len(f)), 3)
-    order = np.lexsort((e[:, 1], e[:, 0]))
-    e, face_of = e[order], face_of[order]
-    first = np.nonzero(np.all(e[:-1] == e[1:], axis=1))[0]
-    edges = e[first]
-    both_front = front[face_of[first]] & front[face_of[first + 1]]
-    edges = edges[both_front]
-    s = rng.uniform(0.02, 0.98, size=(len(edges), points_per_edge))
-    a, b = v[edges[:, 0]], v[edges[:, 1]]
-    pts = (a[:, None, :] * (1 - s[..., None]) + b[:, None, :] * s[..., None]).reshape(-1, 3)
-    # vertices whose every incident face faces the origin
-    all_front = np.ones(len(v), bool)
-    np.logical_and.at(all_front, f.ravel(), np.repeat(front, 3))
-    used = np.zeros(len(v), bool)
-    used[f.ravel()] = True
-    return np.concatenate([pts, v[all_front & used]])
+    """Edge points and vertices a ray from ``origin`` must cross (``visibility.kernels.cases``)."""
+    return cases.edge_and_vertex_targets(v, f, origin, points_per_edge, rng)[0]
 
 
 @pytest.mark.parametrize("offset", [np.zeros(3), GEO_OFFSET], ids=["origin", "georeferenced"])
