@@ -430,18 +430,25 @@ def test_structure_is_conservative_and_complete(mesh_dir):
     face_ok[::17] = False
     F[5] = [0, 0, 1]  # degenerate, but marked ok: still a valid (never hit) face for the tree
     b = BVH(V, F, face_ok)
-    assert sorted(b.prim_face.tolist()) == np.flatnonzero(face_ok).tolist()
-    assert np.array_equal(b.prim_tri, V[F[b.prim_face]].reshape(-1, 9))
+    L = bvh_mod.LEAF_WIDTH
+    used = b.leaf_face >= 0
+    assert sorted(b.leaf_face[used].tolist()) == np.flatnonzero(face_ok).tolist()
+    # blocks: used lanes first, holding the face's exact vertices as ax[L] ay[L] .. cz[L]; unused lanes NaN
+    tri = b.leaf_tri.reshape(-1, 9, L).transpose(0, 2, 1)  # (B, L, 9)
+    assert np.all(np.diff(used.astype(int), axis=1) <= 0)
+    assert np.array_equal(tri[used], V[F[b.leaf_face[used]]].reshape(-1, 9))
+    assert np.all(np.isnan(tri[~used]))
     W = bvh_mod.WIDTH
     rec = b.records.astype(np.float64)
     refs = b.record_refs
-    # gather, for every record lane, the primitives below it
-    seen = np.zeros(len(b.prim_face), int)
+    # gather, for every record lane, the blocks below it
+    seen = np.zeros(len(b.leaf_face), int)
 
     def below(r, q):
         ref, cnt = refs[r, bvh_mod._REF + q], refs[r, bvh_mod._CNT + q]
         if cnt > 0:
-            return list(range(ref, ref + cnt))
+            assert cnt == used[ref].sum()
+            return [ref]
         out = []
         for qq in range(W):
             if refs[ref, bvh_mod._CNT + qq] > 0 or refs[ref, bvh_mod._REF + qq] > 0:
@@ -452,15 +459,15 @@ def test_structure_is_conservative_and_complete(mesh_dir):
         for q in range(W):
             if rec[r, q] == np.inf:  # empty lane
                 continue
-            prims = below(r, q)
+            blocks = below(r, q)
             if refs[r, bvh_mod._CNT + q] > 0:
-                seen[prims] += 1
-            pts = b.prim_tri[prims].reshape(-1, 3) - b.centre
+                seen[blocks] += 1
+            pts = tri[blocks][used[blocks]].reshape(-1, 3) - b.centre
             lo = rec[r, [q, W + q, 2 * W + q]]
             hi = rec[r, [3 * W + q, 4 * W + q, 5 * W + q]]
             assert np.all(pts >= lo) and np.all(pts <= hi)
     assert np.all(seen == 1)
-    assert b.depth >= int(math.log2(len(b.prim_face) / bvh_mod.MAX_LEAF_SIZE))
+    assert b.depth >= int(math.log2(used.sum() / bvh_mod.MAX_LEAF_SIZE))
 
 
 def test_degenerate_and_not_ok_faces_never_hit():
@@ -548,6 +555,158 @@ def test_vector_box_test_matches_scalar_reference():
         m1, m2 = _box_lanes_both(*args, out1, out2)
         assert m1 == m2
         assert np.array_equal(out1, out2, equal_nan=True)
+
+
+@njit
+def _box_both_precisions(recf, ref, e, d, pad32, pad64, t_lim, out32, out64):
+    """The float32 test set up as ``_cast`` does (pad ``pad32``), and the float64 test with pad ``pad64``."""
+    W = bvh_mod.WIDTH
+    ix, iy, iz = bvh_mod._inv(d[0]), bvh_mod._inv(d[1]), bvh_mod._inv(d[2])
+    inv = (ix, iy, iz)
+    j = np.empty(3, np.float32)
+    on = np.empty(3, np.int64)
+    of = np.empty(3, np.int64)
+    nn = np.empty(3, np.float32)
+    ff = np.empty(3, np.float32)
+    for k in range(3):
+        s = inv[k] >= 0.0
+        j[k] = np.float32(min(max(inv[k], -bvh_mod.INV_MAX), bvh_mod.INV_MAX))
+        on[k] = k * W if s else (3 + k) * W
+        of[k] = (3 + k) * W if s else k * W
+        nn[k] = np.float32(-(e[k] + pad32 if s else e[k] - pad32) * np.float64(j[k]))
+        ff[k] = np.float32(-(e[k] - pad32 if s else e[k] + pad32) * np.float64(j[k]))
+    t32 = np.nextafter(np.float32(t_lim), np.float32(np.inf))
+    m32 = bvh_mod._box_lanes32(recf, ref, on[0], on[1], on[2], of[0], of[1], of[2], nn[0], nn[1], nn[2],
+                               ff[0], ff[1], ff[2], j[0], j[1], j[2], t32, out32)
+    m64 = bvh_mod._box_lanes(recf, ref, e[0] + pad64, e[1] + pad64, e[2] + pad64, e[0] - pad64, e[1] - pad64,
+                             e[2] - pad64, ix, iy, iz, ix >= 0.0, iy >= 0.0, iz >= 0.0, t_lim, out64)
+    return m32, m64
+
+
+def test_float32_box_test_is_conservative():
+    """``_box_lanes32`` hits every box the float64 test hits without padding (so every box the ray
+    meets), with an entry distance no larger, and no box the float64 test misses with 10x its pad
+    (the padding is as small as stated). Random boxes and rays, with zero direction components, rays on
+    box planes and grazing boxes, origins near and far (up to ``TAME_MAX``), and empty lanes."""
+    rng = np.random.default_rng(1)
+    n_rec, W = 64, bvh_mod.WIDTH
+    recf, _ = bvh_mod._aligned_records(n_rec)
+    lo = rng.normal(size=(n_rec, 3, W)).astype(np.float32)
+    hi = (lo + rng.random((n_rec, 3, W))).astype(np.float32)
+    recf[:, :3 * W] = lo.reshape(n_rec, -1)
+    recf[:, 3 * W:6 * W] = hi.reshape(n_rec, -1)
+    recf[::9, :3 * W] = np.inf
+    recf[::9, 3 * W:6 * W] = -np.inf
+    out32, out64 = np.empty(W), np.empty(W)
+    half_diag = 3.0
+    hits = 0
+    for i in range(20000):
+        r = i % n_rec
+        scale = 10.0 ** rng.uniform(0, 14) if i % 4 == 0 else 3.0
+        target = rng.normal(size=3)
+        if r % 9:  # aim at a corner, an edge or a face of one lane's box: grazing and on-plane rays
+            q = rng.integers(0, W)
+            box_lo = recf[r, [q, W + q, 2 * W + q]].astype(np.float64)
+            box_hi = recf[r, [3 * W + q, 4 * W + q, 5 * W + q]].astype(np.float64)
+            pick = rng.integers(0, 3, size=3)
+            target = np.where(pick == 0, box_lo, np.where(pick == 1, box_hi, 0.5 * (box_lo + box_hi)))
+        d = unit(rng.normal(size=3))
+        if i % 3 == 0:
+            d[rng.integers(0, 3)] = 0.0
+            d = unit(d)
+        e = target - scale * d
+        if i % 5 == 0 and r % 9:  # origin exactly on a box plane, moving within it
+            e[0] = float(recf[r, 0])
+            d[0] = 0.0
+            d = unit(d)
+        d_ray = np.linalg.norm(e) + half_diag
+        assert d_ray <= bvh_mod.TAME_MAX
+        t_lim = np.inf if i % 2 else float(scale * rng.uniform(0.5, 2.0))
+        pad32 = bvh_mod.BOX_PAD_REL32 * d_ray
+        m32, m_exact = _box_both_precisions(recf, r, e, d, pad32, 0.0, t_lim, out32, out64)
+        tn_exact = out64.copy()
+        _, m_wide = _box_both_precisions(recf, r, e, d, pad32, 10 * pad32, t_lim, out32.copy(), out64)
+        for q in range(W):
+            if (m_exact >> q) & 1:
+                hits += 1
+                assert (m32 >> q) & 1, (i, q)
+                assert out32[q] <= tn_exact[q]
+            if (m32 >> q) & 1:
+                assert (m_wide >> q) & 1, (i, q)
+    assert hits > 10000
+
+
+@njit
+def _leaf_both(tri, blk, o, d, cull_back, tuv, got, want):
+    """Per lane: ``_leaf_lanes`` + ``_leaf_hit`` (got) and the scalar ``intersect`` (want), (t, u, v)."""
+    L = bvh_mod.LEAF_WIDTH
+    mask = bvh_mod._leaf_lanes(tri, blk, o[0], o[1], o[2], d[0], d[1], d[2], cull_back, tuv)
+    for q in range(L):
+        got[q] = bvh_mod._leaf_hit(tri, blk, q, mask, tuv, o[0], o[1], o[2], d[0], d[1], d[2], cull_back)
+        want[q] = intersect(tri[blk, q] - o[0], tri[blk, L + q] - o[1], tri[blk, 2 * L + q] - o[2],
+                            tri[blk, 3 * L + q] - o[0], tri[blk, 4 * L + q] - o[1], tri[blk, 5 * L + q] - o[2],
+                            tri[blk, 6 * L + q] - o[0], tri[blk, 7 * L + q] - o[1], tri[blk, 8 * L + q] - o[2],
+                            d[0], d[1], d[2], cull_back)
+
+
+@pytest.mark.parametrize("cull_back", [False, True], ids=["count", "cull"])
+def test_vector_leaf_test_is_the_scalar_kernel_bit_for_bit(cull_back):
+    """``_leaf_lanes`` (four faces at once) with its edge-band fallback gives, lane by lane, exactly
+    ``mt.intersect``'s (t, u, v): random faces at the origin and georeferenced, rays through their
+    interiors, through shared edges and vertices (the watertight band), grazing and parallel rays,
+    slivers, and unused (NaN) lanes."""
+    rng = np.random.default_rng(2)
+    L = bvh_mod.LEAF_WIDTH
+    n_blk = 400
+    tri = np.full((n_blk, 9 * L), np.nan)
+    for k in range(n_blk):
+        offset = GEO_OFFSET if k % 2 else np.zeros(3)
+        a = rng.normal(size=3)
+        for q in range(L - (k % 3 == 0)):  # every third block has an unused lane
+            if q and k % 4 == 1:  # a fan around vertex a: shared edges and a shared vertex
+                b, c = corners[1] if q % 2 else corners[2], a + rng.normal(size=3)
+                v = np.array([a, c, b])
+            else:
+                v = np.array([a, a + rng.normal(size=3), a + rng.normal(size=3) * (1e-7 if k % 7 == 0 else 1.0)])
+            corners = v
+            for c_ in range(3):
+                for ax in range(3):
+                    tri[k, (3 * c_ + ax) * L + q] = v[c_, ax] + offset[ax]
+    tuv = np.empty(3 * L)
+    got = np.empty((L, 3))
+    want = np.empty((L, 3))
+    n_hits = n_band = 0
+    for i in range(40000):
+        k = i % n_blk
+        q = rng.integers(0, L - (k % 3 == 0))
+        v = tri[k].reshape(9, L)[:, q].reshape(3, 3)
+        w = rng.dirichlet(np.ones(3)) if i % 3 else np.array([0.5, 0.5, 0.0])[rng.permutation(3)]
+        if i % 11 == 0:
+            w = np.array([1.0, 0.0, 0.0])[rng.permutation(3)]  # through a vertex
+        p = w @ v
+        d = unit(rng.normal(size=3))
+        if i % 13 == 0:  # parallel to the face
+            n = np.cross(v[1] - v[0], v[2] - v[0])
+            d = unit(np.cross(n, rng.normal(size=3)))
+        o = p - rng.uniform(0.1, 100.0) * d
+        _leaf_both(tri, k, o, d, cull_back, tuv, got, want)
+        assert np.array_equal(got, want, equal_nan=True), (i, got, want)
+        n_hits += int(np.isfinite(got[:, 0]).sum())
+        n_band += int((np.isfinite(got[:, 0]) & (np.minimum(np.minimum(got[:, 1], got[:, 2]),
+                                                            1 - got[:, 1] - got[:, 2]) < 1e-7)).sum())
+    assert n_hits > 10000 and n_band > 1000
+
+
+def test_rays_from_beyond_tame_max_take_the_float64_box_test():
+    """Origins so far away that the float32 box test would overflow (``D_ray > TAME_MAX``) still get
+    every hit, bit for bit as the brute-force kernel."""
+    V, F = box_mesh(np.full(3, -0.5), np.full(3, 0.5))
+    rng = np.random.default_rng(3)
+    d = unit(rng.normal(size=(500, 3)))
+    o = -d * 1e16 + rng.uniform(-0.4, 0.4, size=(500, 3))  # rounded to ~2 units at 1e16: some miss
+    assert np.linalg.norm(o, axis=1).min() > bvh_mod.TAME_MAX
+    f, _, _, _ = assert_same_as_kernel(V, F, o, d)
+    assert (f >= 0).mean() > 0.5
 
 
 class TestPinnedCases:

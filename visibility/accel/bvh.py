@@ -20,15 +20,15 @@ exact unions of vertex coordinates (min/max, no rounding). The top of the tree i
 (all threads binning nodes of ``PARALLEL_BIN_MIN`` faces or more); nodes of at most ``len / threads /
 TASKS_PER_THREAD`` faces become tasks, whose subtrees are built in parallel, largest first.
 
-Traversal layout: 4-wide records, float32 boxes rounded outward
------------------------------------------------------------------
-The binary tree is collapsed into records of ``WIDTH`` = 4 children (each record opens its largest
-inner child until it has four): 128 bytes, two cache lines, holding the four child boxes relative to
-the scene centre in float32, every bound rounded *outward* (``nextafter`` after the conversion), and
-the children's references: a record index, or a leaf's first primitive and count. Leaves read their
-triangles from ``prim_tri`` (M, 9) float64, exact copies of the vertices in leaf order, and report
-``prim_face``, the original ids. Memory latency dominates traversal on this class of machine (a
-random access to 8 MB costs ~65 ns), which is why the boxes are small and the rays are sorted.
+Traversal layout: 8-wide records, float32 boxes rounded outward, leaves as 4-lane blocks
+-----------------------------------------------------------------------------------------
+The binary tree is collapsed into records of ``WIDTH`` = 8 children (each record opens its largest
+inner child until it has eight): 256 bytes, four cache lines, holding the eight child boxes relative
+to the scene centre in float32, every bound rounded *outward* (``nextafter`` after the conversion), and
+the children's references: a record index, or a leaf block and its face count. A leaf (at most
+``MAX_LEAF_SIZE`` = ``LEAF_WIDTH`` = 4 faces) is one block of ``leaf_tri`` (B, 9 LEAF_WIDTH) float64,
+exact copies of the vertices as ``ax[4] ay[4] az[4] bx[4] .. cz[4]`` (unused lanes NaN, never hit),
+with the original ids in ``leaf_face`` (B, 4) (-1 in unused lanes).
 
 Traversal
 ---------
@@ -40,11 +40,30 @@ Traversal
 - Per ray: an explicit stack, children entered nearest first (insertion by entry distance; a single
   hit child is entered without touching the stack), a stacked child skipped when its entry distance
   exceeds the current hit by more than ``PRUNE_REL`` (relative, as ``tiles.EARLY_OUT_REL``).
-- **The box test** (``_box_lanes``: the four lanes as LLVM vector code, exactly the scalar formula
-  of ``_box_lanes_scalar`` per lane). Per axis ``t = (plane - origin) * inv`` with ``inv = 1/d`` and
-  ``1/(+-0) = +-inf``; the near plane is ``lo`` when ``inv >= 0`` (``hi`` otherwise), so a zero
-  component gives ``-inf .. +inf`` inside its slab and a miss outside. A ray lying exactly on a slab
-  plane gives ``0 * inf = NaN``, which fails the comparisons of the running max/min
+- **The leaf test** (``_leaf_lanes``) is ``visibility.kernels.mt.intersect`` on the four lanes of a
+  block at once, as LLVM vector code: the same IEEE operations in the same order per lane (no fused
+  multiply-add), so each lane gives the scalar kernel's bits; lanes within ``EDGE_BAND`` of an edge are
+  then decided by the scalar ``watertight_inside``, exactly as ``intersect`` does (``_leaf_hit``;
+  tested lane by lane against ``intersect``).
+- **The box test, float32** (``_box_lanes32``, the usual case): per axis ``t = fma(plane, J, N)`` on
+  eight lanes, with ``J`` the inverse direction in float32 (clamped to ``+-INV_MAX``, so a zero
+  component is a tiny one) and ``N = -(shifted origin) * J`` per ray; the near plane is picked per ray
+  by address (``lo`` block when ``J >= 0``), not by a select. ``t_near = max(near.., 0)``,
+  ``t_far = min(far.., t_lim32)`` with ``t_lim32`` the pruning limit rounded up to float32; hit when
+  ``t_near <= t_far``. *Why it is conservative:* rounding ``J`` and ``N`` and the fma move each slab
+  endpoint by at most ``~3 eps32 D_ray |J|`` in ``t`` (``D_ray``: below), while the boxes are grown by
+  ``pad32 = BOX_PAD_REL32 D_ray`` in space, i.e. ``pad32 |J|`` in ``t``: ``BOX_PAD_REL32 = 1e-5`` is
+  about 50 times the rounding, so every ray that meets the exact box meets the computed one, and
+  ``t_near`` stays below the exact entry distance (pruning stays safe). Clamping ``J`` treats a
+  component below ``1/INV_MAX`` as ``1/INV_MAX``: over any distance that matters (``<= 2 D_ray``) the
+  ray then moves less than the pad. No NaN can arise (``J`` finite and non-zero, ``N`` finite, empty
+  lanes ``+-inf``). The test is used while ``D_ray <= TAME_MAX`` (products stay far inside float32's
+  range); other rays take the float64 test below on the same records.
+- **The box test, float64** (``_box_lanes``, for rays from beyond ``TAME_MAX``; exactly the scalar
+  formula of ``_box_lanes_scalar`` per lane). Per axis ``t = (plane - origin) * inv`` with
+  ``inv = 1/d`` and ``1/(+-0) = +-inf``; the near plane is ``lo`` when ``inv >= 0`` (``hi`` otherwise),
+  so a zero component gives ``-inf .. +inf`` inside its slab and a miss outside. A ray lying exactly on
+  a slab plane gives ``0 * inf = NaN``, which fails the comparisons of the running max/min
   (``x if x > acc else acc``), so that plane does not cut: conservative. Inclusive ``t_near <= t_far``;
   ``t_near`` starts at 0 and ``t_far`` at the pruning limit.
 - **Conservative padding** (instead of Ize's ``1 + 2 gamma(3)`` scaling of ``t_far``, which covers
@@ -53,11 +72,16 @@ Traversal
   distance from the origin). So every box is grown by ``pad = BOX_PAD_REL * D_ray``, with
   ``D_ray = |origin - centre| + half diagonal`` bounding the distance to anything in the scene.
   ``BOX_PAD_REL = 1e-12`` is ~1e3 times that slack plus the slab test's rounding (``origin - centre``,
-  ``plane - shifted origin`` and ``* inv``, each within ``eps D_ray``). The float32 outward rounding
-  adds nothing where a bound is 0 relative to the centre, so the pad is needed: a shared edge on the
-  centre plane seen from afar loses a third of its rays without it (pinned in the tests). The pad is
-  free per box: it is folded into two shifted copies of the origin per axis, ``e + pad`` for the ``lo``
-  planes and ``e - pad`` for the ``hi`` planes.
+  ``plane - shifted origin`` and ``* inv``, each within ``eps D_ray``); ``pad32`` is far larger still.
+  The float32 outward rounding adds nothing where a bound is 0 relative to the centre, so the pad is
+  needed: a shared edge on the centre plane seen from afar loses a third of its rays without it
+  (pinned in the tests). The pad is free per box: it is folded into two shifted copies of the origin
+  per axis, ``e + pad`` for the ``lo`` planes and ``e - pad`` for the ``hi`` planes.
+
+Measured on the bunny, 1e6 random rays, 2 threads (``scripts/bench_bvh.py``): the float32 test and
+8-wide records took the traversal from 198 to 168 ms, the vector leaf test to ~150 ms; interleaving
+two rays per thread, a stream (breadth-first) traversal, branch-free child ordering and prefetching
+each gained 0-7 % and were left out.
 """
 
 from __future__ import annotations
@@ -68,9 +92,10 @@ import time
 import numpy as np
 from llvmlite import ir
 from numba import get_num_threads, njit, parallel_chunksize, prange, types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
-from ..kernels.mt import intersect
+from ..kernels.mt import EDGE_BAND, watertight_inside
 
 #: Centroid bins per axis for the SAH sweep (32 measured no faster to traverse on the bunny).
 N_BINS = 16
@@ -86,6 +111,12 @@ MAX_LEAF_SIZE = 4
 SAH_TRAVERSAL_COST = 2.0
 #: Box padding relative to the distance bound ``D_ray`` (see module doc).
 BOX_PAD_REL = 1e-12
+#: Box padding of the float32 box test, relative to ``D_ray``: ~50 times its rounding (module doc).
+BOX_PAD_REL32 = 1e-5
+#: Rays with ``D_ray`` above this take the float64 box test (float32 products would near overflow).
+TAME_MAX = 1e15
+#: Largest inverse-direction component of the float32 box test (module doc).
+INV_MAX = 1e20
 #: A stacked node is skipped only when its entry distance exceeds the current hit by this relative share.
 PRUNE_REL = 1e-12
 #: Parallel subtree tasks per thread (more: better balance, deeper serial top).
@@ -514,28 +545,51 @@ def _build_tasks(pb, pid, task_node, task_s, task_e, task_cb, n_top, nbox, nfirs
         depth[j] = d
 
 
+@njit(cache=True)
+def _number_leaves(reci, n_rec):
+    """Give every leaf lane its block (in record order, so a record's leaves are adjacent): rewrites
+    the lane's reference from the leaf's first primitive to the block index. Returns the blocks'
+    first primitives."""
+    first = np.empty(WIDTH * n_rec, np.int64)
+    k = 0
+    for r in range(n_rec):
+        for q in range(WIDTH):
+            if reci[r, _CNT + q] > 0:
+                first[k] = reci[r, _REF + q]
+                reci[r, _REF + q] = k
+                k += 1
+    return first[:k].copy()
+
+
 @njit(cache=True, parallel=True)
-def _gather_tris(vertices, faces, pid):
-    m = pid.shape[0]
-    tri = np.empty((m, 9))
-    for i in prange(m):
-        f = pid[i]
-        for k in range(3):
-            v = faces[f, k]
-            tri[i, 3 * k] = vertices[v, 0]
-            tri[i, 3 * k + 1] = vertices[v, 1]
-            tri[i, 3 * k + 2] = vertices[v, 2]
-    return tri
+def _gather_leaves(vertices, faces, pid, first, count):
+    """Leaf blocks: vertices (B, 9 LEAF_WIDTH) as ``ax[L] ay[L] .. cz[L]`` (NaN in unused lanes) and
+    original face ids (B, LEAF_WIDTH) (-1 in unused lanes)."""
+    nb = first.shape[0]
+    tri = np.full((nb, 9 * LEAF_WIDTH), np.nan)
+    face = np.full((nb, LEAF_WIDTH), -1, np.int32)
+    for k in prange(nb):
+        for j in range(count[k]):
+            f = pid[first[k] + j]
+            face[k, j] = f
+            for c in range(3):
+                v = faces[f, c]
+                for a in range(3):
+                    tri[k, (3 * c + a) * LEAF_WIDTH + j] = vertices[v, a]
+    return tri, face
 
 
 # ---------------------------------------------------------------------------------------------------
 # Traversal layout: wide records, the boxes of up to WIDTH children in their parent
 # ---------------------------------------------------------------------------------------------------
 
-#: Children per traversal record; their boxes are tested at once (``_box_lanes``). 8 measured no faster.
-WIDTH = 4
+#: Children per traversal record; their boxes are tested at once. With the float32 test 8 lanes beat 4
+#: (168 against 189 ms on the bunny); with the float64 test they were equal.
+WIDTH = 8
+#: Faces per leaf block, tested at once by ``_leaf_lanes`` (8 lanes, with leaves of up to 8, was slower).
+LEAF_WIDTH = MAX_LEAF_SIZE
 #: 32-bit words per record: boxes as ``lo_x[W] lo_y[W] lo_z[W] hi_x[W] hi_y[W] hi_z[W]`` (float32),
-#: then ``ref[W]`` and ``count[W]`` (int32). 128 bytes for WIDTH = 4: two cache lines.
+#: then ``ref[W]`` and ``count[W]`` (int32). 256 bytes for WIDTH = 8: four cache lines.
 REC_WORDS = 8 * WIDTH
 _REF = 6 * WIDTH
 _CNT = 7 * WIDTH
@@ -708,6 +762,160 @@ def _box_lanes_scalar(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, s
     return mask
 
 
+@intrinsic
+def _box_lanes32(typingctx, recf, ref, onx, ony, onz, ofx, ofy, ofz, nx, ny, nz, fx, fy, fz, jx, jy, jz,
+                 t_lim32, out):
+    """Float32 slab test of the ray against the WIDTH boxes of record ``ref`` (module doc).
+
+    ``on*``/``of*`` are the word offsets, in the record, of the near and far plane blocks per axis;
+    ``n*``/``f*`` the float32 offsets ``-(shifted origin) * J`` for those planes, ``j*`` the float32
+    inverse direction, ``t_lim32`` the pruning limit rounded up. Per lane: ``t = fma(plane, J, offset)``,
+    ``t_near = max(max(near_x, near_y), max(near_z, 0))``, ``t_far = min(min(far_x, far_y),
+    min(far_z, t_lim32))``, hit when ``t_near <= t_far``. Stores ``t_near`` (widened to float64) into
+    ``out`` (WIDTH,) and returns the hit mask (bit q: lane q).
+    """
+    sig = types.int64(recf, ref, onx, ony, onz, ofx, ofy, ofz, nx, ny, nz, fx, fy, fz, jx, jy, jz, t_lim32, out)
+
+    def codegen(context, builder, signature, args):
+        (recf_v, ref_v, onx_v, ony_v, onz_v, ofx_v, ofy_v, ofz_v, nx_v, ny_v, nz_v, fx_v, fy_v, fz_v,
+         jx_v, jy_v, jz_v, tlim_v, out_v) = args
+        i64 = ir.IntType(64)
+        i32 = ir.IntType(32)
+        f_vec = ir.VectorType(ir.FloatType(), WIDTH)
+        d_vec = ir.VectorType(ir.DoubleType(), WIDTH)
+        fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(f_vec, [f_vec] * 3),
+                                             f"llvm.fma.v{WIDTH}f32")
+        rec = context.make_array(signature.args[0])(context, builder, recf_v)
+        out = context.make_array(signature.args[-1])(context, builder, out_v)
+        row = builder.gep(rec.data, [builder.mul(ref_v, ir.Constant(i64, REC_WORDS))])
+        zeros = ir.Constant(ir.VectorType(i32, WIDTH), [0] * WIDTH)
+
+        def splat(x):
+            v = builder.insert_element(ir.Constant(f_vec, ir.Undefined), x, ir.Constant(i32, 0))
+            return builder.shuffle_vector(v, ir.Constant(f_vec, ir.Undefined), zeros)
+
+        def block(off):
+            return builder.load(builder.bitcast(builder.gep(row, [off]), f_vec.as_pointer()), align=32)
+
+        def vmax(a, b):
+            return builder.select(builder.fcmp_ordered(">", a, b), a, b)
+
+        def vmin(a, b):
+            return builder.select(builder.fcmp_ordered("<", a, b), a, b)
+
+        near, far = [], []
+        for on, of, n, f, j in ((onx_v, ofx_v, nx_v, fx_v, jx_v), (ony_v, ofy_v, ny_v, fy_v, jy_v),
+                                (onz_v, ofz_v, nz_v, fz_v, jz_v)):
+            vj = splat(j)
+            near.append(builder.call(fma, [block(on), vj, splat(n)]))
+            far.append(builder.call(fma, [block(of), vj, splat(f)]))
+        tn = vmax(vmax(near[0], near[1]), vmax(near[2], splat(ir.Constant(ir.FloatType(), 0.0))))
+        tf = vmin(vmin(far[0], far[1]), vmin(far[2], splat(tlim_v)))
+        hit = builder.fcmp_ordered("<=", tn, tf)
+        builder.store(builder.fpext(tn, d_vec), builder.bitcast(out.data, d_vec.as_pointer()), align=8)
+        return builder.zext(builder.bitcast(hit, ir.IntType(WIDTH)), i64)
+
+    return sig, codegen
+
+
+@intrinsic
+def _leaf_lanes(typingctx, tri, blk, ox, oy, oz, dx, dy, dz, cull_back, out):
+    """``mt.intersect`` of one ray against the LEAF_WIDTH faces of block ``blk`` of ``tri``, as vector
+    code with the scalar kernel's operations in its order (no fused multiply-add), so each lane has the
+    scalar bits. Stores t, u, v per lane into ``out`` (3 LEAF_WIDTH,) and returns ``ok | band <<
+    LEAF_WIDTH``: ``ok`` the lanes M-T accepts (det non-zero, front face when culling, t > 0, no
+    barycentric below ``-EDGE_BAND``), ``band`` those of them within ``EDGE_BAND`` of an edge, which the
+    caller hands to the watertight test as ``intersect`` does (``_leaf_hit``)."""
+    sig = types.int64(tri, blk, ox, oy, oz, dx, dy, dz, cull_back, out)
+    L = LEAF_WIDTH
+
+    def codegen(context, builder, signature, args):
+        tri_v, blk_v, ox_v, oy_v, oz_v, dx_v, dy_v, dz_v, cull_v, out_v = args
+        i64 = ir.IntType(64)
+        i32 = ir.IntType(32)
+        dt = ir.DoubleType()
+        vt = ir.VectorType(dt, L)
+        bt = ir.VectorType(ir.IntType(1), L)
+        arr = context.make_array(signature.args[0])(context, builder, tri_v)
+        out = context.make_array(signature.args[-1])(context, builder, out_v)
+        row = builder.gep(arr.data, [builder.mul(blk_v, ir.Constant(i64, 9 * L))])
+        zeros = ir.Constant(ir.VectorType(i32, L), [0] * L)
+
+        def splat(x, ty=vt):
+            v = builder.insert_element(ir.Constant(ty, ir.Undefined), x, ir.Constant(i32, 0))
+            return builder.shuffle_vector(v, ir.Constant(ty, ir.Undefined), zeros)
+
+        def coord(k):
+            return builder.load(builder.bitcast(builder.gep(row, [ir.Constant(i64, k * L)]), vt.as_pointer()),
+                                align=8)
+
+        sub, mul, add = builder.fsub, builder.fmul, builder.fadd
+
+        def lt(a, b):
+            return builder.fcmp_ordered("<", a, b)
+
+        o = (splat(ox_v), splat(oy_v), splat(oz_v))
+        dx, dy, dz = splat(dx_v), splat(dy_v), splat(dz_v)
+        ax, ay, az = (sub(coord(k), o[k]) for k in range(3))
+        bx, by, bz = (sub(coord(3 + k), o[k]) for k in range(3))
+        cx, cy, cz = (sub(coord(6 + k), o[k]) for k in range(3))
+        e1x, e1y, e1z = sub(bx, ax), sub(by, ay), sub(bz, az)
+        e2x, e2y, e2z = sub(cx, ax), sub(cy, ay), sub(cz, az)
+        px = sub(mul(dy, e2z), mul(dz, e2y))
+        py = sub(mul(dz, e2x), mul(dx, e2z))
+        pz = sub(mul(dx, e2y), mul(dy, e2x))
+        det = add(add(mul(e1x, px), mul(e1y, py)), mul(e1z, pz))
+        zero = splat(ir.Constant(dt, 0.0))
+        front = builder.fcmp_ordered(">", det, zero)
+        back_ok = builder.and_(lt(det, zero), splat(builder.not_(cull_v), bt))
+        ok = builder.or_(front, back_ok)
+        inv = builder.fdiv(splat(ir.Constant(dt, 1.0)), det)
+        sx, sy, sz = builder.fneg(ax), builder.fneg(ay), builder.fneg(az)
+        u = mul(add(add(mul(sx, px), mul(sy, py)), mul(sz, pz)), inv)
+        qx = sub(mul(sy, e1z), mul(sz, e1y))
+        qy = sub(mul(sz, e1x), mul(sx, e1z))
+        qz = sub(mul(sx, e1y), mul(sy, e1x))
+        v = mul(add(add(mul(dx, qx), mul(dy, qy)), mul(dz, qz)), inv)
+        t = mul(add(add(mul(e2x, qx), mul(e2y, qy)), mul(e2z, qz)), inv)
+        ok = builder.and_(ok, builder.fcmp_ordered(">", t, zero))
+        w = sub(sub(splat(ir.Constant(dt, 1.0)), u), v)
+        lo = splat(ir.Constant(dt, -EDGE_BAND))
+        hi = splat(ir.Constant(dt, EDGE_BAND))
+        outside = builder.or_(builder.or_(lt(u, lo), lt(v, lo)), lt(w, lo))
+        ok = builder.and_(ok, builder.not_(outside))
+        band = builder.and_(ok, builder.or_(builder.or_(lt(u, hi), lt(v, hi)), lt(w, hi)))
+        for k, x in enumerate((t, u, v)):
+            builder.store(x, builder.bitcast(builder.gep(out.data, [ir.Constant(i64, k * L)]), vt.as_pointer()),
+                          align=8)
+        m_ok = builder.zext(builder.bitcast(ok, ir.IntType(L)), i64)
+        m_band = builder.zext(builder.bitcast(band, ir.IntType(L)), i64)
+        return builder.or_(m_ok, builder.shl(m_band, ir.Constant(i64, L)))
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def _leaf_hit(tri, blk, q, mask, tuv, ox, oy, oz, dx, dy, dz, cull_back):
+    """Lane ``q`` of a ``_leaf_lanes`` result as ``intersect`` returns it: (t, u, v), ``t = inf`` on a
+    miss; a lane in the edge band is decided by the watertight test on the same relative vertices."""
+    L = LEAF_WIDTH
+    if not (mask >> q) & 1:
+        return INF, 0.0, 0.0
+    t = tuv[q]
+    u = tuv[L + q]
+    v = tuv[2 * L + q]
+    if (mask >> (L + q)) & 1:
+        inside, wa, wb, wc, s = watertight_inside(
+            tri[blk, q] - ox, tri[blk, L + q] - oy, tri[blk, 2 * L + q] - oz,
+            tri[blk, 3 * L + q] - ox, tri[blk, 4 * L + q] - oy, tri[blk, 5 * L + q] - oz,
+            tri[blk, 6 * L + q] - ox, tri[blk, 7 * L + q] - oy, tri[blk, 8 * L + q] - oz, dx, dy, dz)
+        if not inside or (cull_back and s < 0.0):
+            return INF, 0.0, 0.0
+        u = wb / s
+        v = wc / s
+    return t, u, v
+
+
 @njit(cache=True, inline="always")
 def _inv(d):
     if d != 0.0:
@@ -799,7 +1007,7 @@ def _counting_sort(keys, n_keys):
 
 
 @njit(cache=True, parallel=True)
-def _cast(recf, reci, tri, prim_face, centre, half_diag, stack_size,
+def _cast(recf, reci, tri, face, centre, half_diag, stack_size,
           origins, dirs, order, cull_back, out_f, out_t, out_u, out_v):
     """Closest hits of the rays ``order[i]``, in chunks of RAY_CHUNK (scheduled dynamically). Each chunk
     copies its rays first and writes its hits last, in tight loops, so that the scattered accesses of a
@@ -811,6 +1019,7 @@ def _cast(recf, reci, tri, prim_face, centre, half_diag, stack_size,
         st_cnt = np.empty(stack_size, np.int64)
         st_t = np.empty(stack_size)
         lane_tn = np.empty(WIDTH)
+        tuv = np.empty(3 * LEAF_WIDTH)
         i0 = ch * RAY_CHUNK
         m = min(n, i0 + RAY_CHUNK) - i0
         rays = np.empty((m, 6))
@@ -836,18 +1045,36 @@ def _cast(recf, reci, tri, prim_face, centre, half_diag, stack_size,
             ex = ox - centre[0]
             ey = oy - centre[1]
             ez = oz - centre[2]
-            pad = BOX_PAD_REL * (math.sqrt(ex * ex + ey * ey + ez * ez) + half_diag)
-            # the padded box is [lo - pad, hi + pad]: its planes are crossed at (lo - (e + pad)) / d
-            # and (hi - (e - pad)) / d; which one is near depends on the sign of 1/d
+            d_ray = math.sqrt(ex * ex + ey * ey + ez * ez) + half_diag
+            tame = d_ray <= TAME_MAX
+            sx = ix >= 0.0
+            sy = iy >= 0.0
+            sz = iz >= 0.0
+            # float64 test: the padded box is [lo - pad, hi + pad], its planes crossed at
+            # (lo - (e + pad)) / d and (hi - (e - pad)) / d; which one is near depends on the sign of 1/d
+            pad = BOX_PAD_REL * d_ray
             clx = ex + pad
             cly = ey + pad
             clz = ez + pad
             chx = ex - pad
             chy = ey - pad
             chz = ez - pad
-            sx = ix >= 0.0
-            sy = iy >= 0.0
-            sz = iz >= 0.0
+            # float32 test: the same with pad32, the near plane chosen by its block offset, t = fma(plane,
+            # J, -(shifted origin) J)
+            pad32 = BOX_PAD_REL32 * d_ray
+            jx = np.float32(min(max(ix, -INV_MAX), INV_MAX))
+            jy = np.float32(min(max(iy, -INV_MAX), INV_MAX))
+            jz = np.float32(min(max(iz, -INV_MAX), INV_MAX))
+            onx, ofx = (0, 3 * WIDTH) if sx else (3 * WIDTH, 0)
+            ony, ofy = (WIDTH, 4 * WIDTH) if sy else (4 * WIDTH, WIDTH)
+            onz, ofz = (2 * WIDTH, 5 * WIDTH) if sz else (5 * WIDTH, 2 * WIDTH)
+            nx = np.float32(-(ex + pad32 if sx else ex - pad32) * np.float64(jx))
+            fx = np.float32(-(ex - pad32 if sx else ex + pad32) * np.float64(jx))
+            ny = np.float32(-(ey + pad32 if sy else ey - pad32) * np.float64(jy))
+            fy = np.float32(-(ey - pad32 if sy else ey + pad32) * np.float64(jy))
+            nz = np.float32(-(ez + pad32 if sz else ez - pad32) * np.float64(jz))
+            fz = np.float32(-(ez - pad32 if sz else ez + pad32) * np.float64(jz))
+            t_lim32 = np.float32(INF)
             best_t = INF
             best_f = -1
             best_u = 0.0
@@ -858,8 +1085,12 @@ def _cast(recf, reci, tri, prim_face, centre, half_diag, stack_size,
             sp = 0
             while True:
                 if cnt == 0:
-                    mask = _box_lanes(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim,
-                                      lane_tn)
+                    if tame:
+                        mask = _box_lanes32(recf, ref, onx, ony, onz, ofx, ofy, ofz, nx, ny, nz, fx, fy, fz,
+                                            jx, jy, jz, t_lim32, lane_tn)
+                    else:
+                        mask = _box_lanes(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz,
+                                          t_lim, lane_tn)
                     if mask != 0:
                         if mask & (mask - 1) == 0:  # one child hit: go there, the stack untouched
                             q = _LOWEST_BIT[mask]
@@ -887,18 +1118,19 @@ def _cast(recf, reci, tri, prim_face, centre, half_diag, stack_size,
                         cnt = st_cnt[sp]
                         continue
                 else:
-                    for k in range(ref, ref + cnt):
-                        t, u, v = intersect(tri[k, 0] - ox, tri[k, 1] - oy, tri[k, 2] - oz,
-                                            tri[k, 3] - ox, tri[k, 4] - oy, tri[k, 5] - oz,
-                                            tri[k, 6] - ox, tri[k, 7] - oy, tri[k, 8] - oz,
-                                            dx, dy, dz, cull_back)
-                        # the face id is read only for a hit that may win (a miss has t = inf)
-                        if t < best_t or (t == best_t and t < INF and prim_face[k] < best_f):
+                    lanes = _leaf_lanes(tri, ref, ox, oy, oz, dx, dy, dz, cull_back, tuv)
+                    ok = lanes & ((1 << LEAF_WIDTH) - 1)
+                    while ok != 0:
+                        q = _LOWEST_BIT[ok]
+                        ok &= ok - 1
+                        t, u, v = _leaf_hit(tri, ref, q, lanes, tuv, ox, oy, oz, dx, dy, dz, cull_back)
+                        if t < best_t or (t == best_t and t < INF and face[ref, q] < best_f):
                             best_t = t
-                            best_f = prim_face[k]
+                            best_f = face[ref, q]
                             best_u = u
                             best_v = v
                             t_lim = best_t * (1.0 + PRUNE_REL)
+                            t_lim32 = np.nextafter(np.float32(t_lim), np.float32(INF))
                 found = False
                 while sp > 0:
                     sp -= 1
@@ -950,24 +1182,25 @@ class BVH:
     Attributes
     ----------
     records : (R, REC_WORDS) float32
-        One 128-byte record per node of the 4-wide tree (record 0: the root's children): the boxes
+        One 256-byte record per node of the 8-wide tree (record 0: the root's children): the boxes
         of its WIDTH children relative to ``centre``, rounded outward, as ``lo_x[W] lo_y[W] lo_z[W]
         hi_x[W] hi_y[W] hi_z[W]``. ``record_refs`` (R, REC_WORDS) int32 views the same memory:
         ``[_REF + q]`` the reference of child ``q`` and ``[_CNT + q]`` its count; count 0 means a
-        record index, count > 0 a leaf (its first primitive), an empty lane has lo +inf, hi -inf.
+        record index, count > 0 a leaf (its block in ``leaf_tri``), an empty lane has lo +inf, hi -inf.
     n_nodes : int
         Nodes of the binary build tree (before the collapse).
-    prim_face : (M,) int32
-        Original face ids in leaf order.
-    prim_tri : (M, 9) float64
-        Vertices A, B, C of each primitive (exact copies of ``vertices``), in leaf order.
+    leaf_tri : (B, 9 LEAF_WIDTH) float64
+        One block per leaf: the vertices of its faces (exact copies of ``vertices``) as ``ax[L] ay[L]
+        az[L] bx[L] .. cz[L]``, NaN in unused lanes.
+    leaf_face : (B, LEAF_WIDTH) int32
+        Original face ids of each block's lanes, -1 in unused lanes.
     centre : (3,) float64
         Centre of the scene box; ``half_extent`` (3,) its half size, ``half_diag`` its half diagonal.
     depth : int
         Largest root-to-leaf depth of the binary tree (the traversal stack is sized from it).
     build_s : float
         Wall time of the build, seconds; ``build_phases_s`` per phase (face boxes, binned-SAH tree,
-        wide records, leaf-ordered triangles).
+        wide records, leaf blocks).
     """
 
     def __init__(self, vertices, faces, face_ok):
@@ -994,8 +1227,8 @@ class BVH:
             self.records[0, 3 * WIDTH:6 * WIDTH] = -np.inf
             self.record_refs[0, _REF:_CNT] = -1
             self.record_refs[0, _CNT:] = 0
-            self.prim_face = pid
-            self.prim_tri = np.zeros((0, 9))
+            self.leaf_tri = np.zeros((0, 9 * LEAF_WIDTH))
+            self.leaf_face = np.zeros((0, LEAF_WIDTH), np.int32)
             self.depth = 0
             self.n_nodes = 0
             self.centre = np.zeros(3)
@@ -1016,12 +1249,15 @@ class BVH:
         n_rec = _collapse(nbox, nfirst, ncount, self.centre, recf, reci)
         self.records, self.record_refs = recf[:n_rec], reci[:n_rec]
         del nbox, nfirst, ncount
-        self.prim_face = pid
+        first = _number_leaves(self.record_refs, n_rec)
+        count = np.zeros(len(first), np.int64)
+        leaf = self.record_refs[:, _CNT:_CNT + WIDTH] > 0
+        count[self.record_refs[:, _REF:_REF + WIDTH][leaf]] = self.record_refs[:, _CNT:_CNT + WIDTH][leaf]
         t3 = time.perf_counter()
-        self.prim_tri = _gather_tris(vertices, faces, pid)
+        self.leaf_tri, self.leaf_face = _gather_leaves(vertices, faces, pid, first, count)
         t4 = time.perf_counter()
         self.build_s = t4 - t0
-        self.build_phases_s = {"boxes": t1 - t0, "sah": t2 - t1, "records": t3 - t2, "triangles": t4 - t3}
+        self.build_phases_s = {"boxes": t1 - t0, "sah": t2 - t1, "records": t3 - t2, "leaf blocks": t4 - t3}
 
     @staticmethod
     def _build(pb, pid):
@@ -1138,7 +1374,7 @@ class BVH:
         out_t = np.full(n, np.inf)
         out_u = np.zeros(n)
         out_v = np.zeros(n)
-        args = (self.records, self.record_refs, self.prim_tri, self.prim_face, self.centre, self.half_diag,
+        args = (self.records, self.record_refs, self.leaf_tri, self.leaf_face, self.centre, self.half_diag,
                 (WIDTH - 1) * (self.depth + 1) + 2)
         if n < SORT_MIN_RAYS:
             order = np.flatnonzero(ok)
