@@ -662,13 +662,12 @@ def test_vector_leaf_test_is_the_scalar_kernel_bit_for_bit(cull_back):
     for k in range(n_blk):
         offset = GEO_OFFSET if k % 2 else np.zeros(3)
         a = rng.normal(size=3)
+        ring = a + rng.normal(size=(L + 1, 3))  # fan blocks: faces (a, ring[q], ring[q + 1]) share edges
         for q in range(L - (k % 3 == 0)):  # every third block has an unused lane
-            if q and k % 4 == 1:  # a fan around vertex a: shared edges and a shared vertex
-                b, c = corners[1] if q % 2 else corners[2], a + rng.normal(size=3)
-                v = np.array([a, c, b])
+            if k % 4 == 1:
+                v = np.array([a, ring[q], ring[q + 1]])
             else:
                 v = np.array([a, a + rng.normal(size=3), a + rng.normal(size=3) * (1e-7 if k % 7 == 0 else 1.0)])
-            corners = v
             for c_ in range(3):
                 for ax in range(3):
                     tri[k, (3 * c_ + ax) * L + q] = v[c_, ax] + offset[ax]
