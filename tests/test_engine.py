@@ -266,6 +266,30 @@ def test_invalid_rays_never_hit():
     assert hits.face_id[0] >= 0 and hits.face_id[1] == -1 and hits.face_id[2] == -1
 
 
+def test_directions_of_any_finite_length_give_the_unit_ray_hits():
+    """Lengths from 1e-300 to 1e300 (squares that underflow or overflow) hit as the unit ray does; a
+    direction within 1e-12 of unit length is used as given (the same bits as ``Scene.cast``)."""
+    v, f = toy_scene()
+    scene = Scene((v, f))
+    rng = np.random.default_rng(4)
+    o = np.tile([[0.05, -4.0, 0.02]], (200, 1))
+    d = np.column_stack([rng.normal(0, 0.05, 200), np.ones(200), rng.normal(0, 0.05, 200)])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    want = scene.cast_rays(o, d)
+    assert (want.face_id >= 0).mean() > 0.5
+    for scale in (1e-300, 1e-160, 1e-3, 7.0, 1e160, 1e300):
+        got = scene.cast_rays(o, d * scale)
+        np.testing.assert_array_equal(got.face_id, want.face_id)
+        np.testing.assert_allclose(got.t[got.face_id >= 0], want.t[want.face_id >= 0], rtol=1e-14)
+    from visibility.accel.bvh import unit_rays
+
+    nearly = d * (1 + 5e-13)
+    unit, ok = unit_rays(o, nearly)
+    assert ok.all() and np.array_equal(unit, nearly)
+    unit, ok = unit_rays(o, d * 1e300)
+    assert ok.all() and np.abs(np.linalg.norm(unit, axis=1) - 1).max() < 1e-15
+
+
 # ----------------------------------------------------- the watertight rule itself, where plain M-T leaks
 @njit(cache=True)
 def _engine_hits(a, b, c, d):

@@ -12,6 +12,7 @@ import time
 import numpy as np
 
 from .accel import tiles
+from .accel.bvh import unit_rays
 from .hits import Hits, RayHits
 from .kernels import methods
 from .mesh import Mesh, load_mesh
@@ -132,18 +133,14 @@ class Scene:
         ----------
         origins : (N, 3) float
         directions : (N, 3) float
-            Any non-zero length; normalised here, so ``t`` is a distance.
+            Any non-zero finite length; normalised here (``visibility.accel.bvh.unit_rays``), so ``t``
+            is a distance.
         """
         cull_back = _cull(backface or self.backface)
         origins = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
         directions = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
         if origins.shape != directions.shape:
             raise ValueError(f"origins {origins.shape} and directions {directions.shape} differ in shape")
-        norm = np.linalg.norm(directions, axis=1)
-        ok = (norm > 0) & np.isfinite(norm) & np.all(np.isfinite(origins), axis=1)
-        # Directions already unit to 1e-12 are used as given: renormalising would only add rounding, and the
-        # rays of Camera.pixel_rays must give the same bits here as in cast().
-        scale = np.where(ok & (np.abs(norm - 1.0) > 1e-12), norm, 1.0)
-        unit = np.where(ok[:, None], directions / scale[:, None], 0.0)
+        unit, ok = unit_rays(origins, directions)
         face_id, t, u, v = self.bvh.cast(origins, unit, ok, cull_back)
         return RayHits(face_id, t, u, v)

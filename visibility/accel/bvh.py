@@ -925,9 +925,10 @@ def _inv(d):
 
 #: Rays are cast in the order of a coarse spatial key (below) when there are at least this many.
 SORT_MIN_RAYS = 4096
-#: Bits per coordinate of the sort key: 3 bits of the entry point and 3 of the midpoint of the ray's
-#: chord through the scene box, interleaved (18 bits). Finer keys measured no faster on the bunny.
-SORT_BITS = 3
+#: Bits per coordinate of the sort key: 2 bits of the entry point and 2 of the midpoint of the ray's
+#: chord through the scene box, interleaved (12 bits). 3 bits cast as fast on the bunny (156 against
+#: 158 ms) but the counting sort over 2**18 keys took 8.5 ms against 4.5.
+SORT_BITS = 2
 
 
 @njit(cache=True, inline="always")
@@ -1152,6 +1153,54 @@ def _cast(recf, reci, tri, face, centre, half_diag, stack_size,
                 out_t[r] = hit_tuv[i, 0]
                 out_u[r] = hit_tuv[i, 1]
                 out_v[r] = hit_tuv[i, 2]
+
+
+#: Direction lengths outside this range are rescaled by their largest component before the norm:
+#: squaring them would overflow (beyond ~1e154) or lose bits to subnormals (below ~1e-154).
+_NORM_SAFE = (1e-150, 1e150)
+
+
+@njit(cache=True, parallel=True)
+def unit_rays(origins, directions):
+    """Unit directions and validity for ``Scene.cast_rays``, in one parallel pass.
+
+    A ray is ok when its origin and direction are finite and the direction is not zero. A direction
+    whose length is already 1 to within 1e-12 is used as given (renormalising would only add rounding,
+    and ``Camera.pixel_rays`` rays must give the same bits here as in ``Scene.cast``); others are divided
+    by their length, ``sqrt(dx*dx + dy*dy + dz*dz)``, or, for lengths outside ``_NORM_SAFE``, first by
+    their largest component. Returns (unit (N, 3) float64, zero where not ok; ok (N,) bool).
+    """
+    n = origins.shape[0]
+    unit = np.zeros((n, 3))
+    ok = np.zeros(n, np.bool_)
+    lo, hi = _NORM_SAFE
+    for i in prange(n):
+        finite = True
+        for j in range(3):
+            if not (np.isfinite(origins[i, j]) and np.isfinite(directions[i, j])):
+                finite = False
+        if not finite:
+            continue
+        dx = directions[i, 0]
+        dy = directions[i, 1]
+        dz = directions[i, 2]
+        big = max(abs(dx), max(abs(dy), abs(dz)))
+        if big == 0.0:
+            continue
+        if big < lo or big > hi:
+            dx /= big
+            dy /= big
+            dz /= big
+        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if abs(norm - 1.0) > 1e-12:
+            dx /= norm
+            dy /= norm
+            dz /= norm
+        unit[i, 0] = dx
+        unit[i, 1] = dy
+        unit[i, 2] = dz
+        ok[i] = True
+    return unit, ok
 
 
 def _aligned_records(n):
