@@ -12,10 +12,11 @@ Build: binned SAH, binary, float64
 ----------------------------------
 Faces with ``face_ok`` False (degenerate) or non-finite vertices are left out: never hit. Each node
 bins its faces' centroids into ``min(N_BINS, n)`` bins per axis (only the longest axis below
-``ALL_AXES_MIN`` faces) and takes the cheapest bin boundary by the surface area heuristic,
-``SAH_TRAVERSAL_COST + (A_L N_L + A_R N_R) / A`` in units of one triangle test (A: half surface areas).
-A node of at most ``MAX_LEAF_SIZE`` faces becomes a leaf when that is no dearer (leaf cost: its face
-count); larger nodes are always split, at the object median if their centroids coincide. Node boxes are
+``ALL_AXES_MIN`` faces) and takes the bin boundary of least ``A_L N_L + A_R N_R`` (surface area
+heuristic; A: half surface areas). A node of at most ``MAX_LEAF_SIZE`` faces is always a leaf: its
+faces are tested at once (``_leaf_lanes``), so one to four cost the same (making leaves full took the
+bunny from 7692 to 5606 records and its traversal 4-5 % faster); larger nodes are always split, at the
+object median if their centroids coincide. Node boxes are
 exact unions of vertex coordinates (min/max, no rounding). The top of the tree is built node by node
 (all threads binning nodes of ``PARALLEL_BIN_MIN`` faces or more); nodes of at most ``len / threads /
 TASKS_PER_THREAD`` faces become tasks, whose subtrees are built in parallel, largest first.
@@ -102,13 +103,9 @@ N_BINS = 16
 #: Nodes with fewer faces are binned along the longest axis of their centroid bounds only (a third of
 #: the work; on the bunny the tree costs < 1 % more traversal time).
 ALL_AXES_MIN = 256
-#: Faces per leaf above which a node is always split.
+#: Faces per leaf: nodes with more are always split, nodes with at most this many never. Leaves of 8
+#: (tested in 8 lanes) traversed within noise of 4 (165 against 170 ms on the bunny) with 10 % more memory.
 MAX_LEAF_SIZE = 4
-#: Cost of a binary inner node, relative to one triangle test = 1. Measured on the bunny (1M random
-#: rays): 0.5, 1 and 2 traverse equally fast within noise once the tree is collapsed to WIDTH-wide
-#: records (one vector test of four boxes costs about one float64 M-T test); 2 makes fewer, larger
-#: leaves and a 20 % faster build.
-SAH_TRAVERSAL_COST = 2.0
 #: Box padding relative to the distance bound ``D_ray`` (see module doc).
 BOX_PAD_REL = 1e-12
 #: Box padding of the float32 box test, relative to ``D_ray``: ~50 times its rounding (module doc).
@@ -429,12 +426,10 @@ def _decide(pb, pid, s, e, box, cb, nb, cnt, bb, have_bins, rarea, rcnt, cmin, s
     """Leaf (-1) or split row of the node with rows s..e-1, box ``box`` and centroid bounds ``cb``.
     With ``have_bins`` the caller has binned already (``cmin``, ``scale``, ``cnt``, ``bb`` set)."""
     n = e - s
-    if n <= 1:
+    if n <= MAX_LEAF_SIZE:  # one leaf block: testing 1 to LEAF_WIDTH faces costs the same
         return -1
     if not have_bins:
         if not _bin_setup(cb, nb, cmin, scale):
-            if n <= MAX_LEAF_SIZE:
-                return -1
             return _median_split(pb, s, e, cb, lbox, rbox, lcb, rcb)
         if n < ALL_AXES_MIN:  # the axis of the longest centroid extent only
             ext0 = cb[3] - cb[0]
@@ -445,16 +440,9 @@ def _decide(pb, pid, s, e, box, cb, nb, cnt, bb, have_bins, rarea, rcnt, cmin, s
                 if j != a:
                     scale[j] = 0.0
         _bin_range(pb, s, e, cmin, scale, nb, cnt, bb)
-    a, k, cost = _choose_split(cnt, bb, scale, nb, rarea, rcnt)
+    a, k, _ = _choose_split(cnt, bb, scale, nb, rarea, rcnt)
     if a < 0:
-        if n <= MAX_LEAF_SIZE:
-            return -1
         return _median_split(pb, s, e, cb, lbox, rbox, lcb, rcb)
-    if n <= MAX_LEAF_SIZE:
-        area = _half_area(box[0], box[1], box[2], box[3], box[4], box[5])
-        split_cost = SAH_TRAVERSAL_COST + (cost / area if area > 0.0 else n)
-        if n <= split_cost:
-            return -1
     _child_boxes(bb, a, k, nb, lbox, rbox)
     return _partition(pb, pid, s, e, a, k, cmin[a], scale[a], nb, lcb, rcb)
 
