@@ -124,8 +124,8 @@ MIN_TASK_FACES = 2048
 #: than waking the others (and far faster on a busy machine, where a parallel region waits for a
 #: time slice).
 PARALLEL_BIN_MIN = 262144
-#: Rays per parallel work item in ``cast``.
-RAY_CHUNK = 256
+#: Rays per parallel work item in ``cast`` (1024 and 4096: 174 and 172 ms on the bunny; 64 and 256: 182).
+RAY_CHUNK = 1024
 
 INF = np.inf
 
