@@ -125,7 +125,24 @@ def test_across_view_outputs(fox_local, cow_path, fox_cams):
     ply_raw = trimesh.exchange.ply.load_ply(open(out / "visible_mesh.ply", "rb"))
     face_ids = ply_raw["metadata"]["_ply_raw"]["face"]["data"]["face_id"]
     assert np.array_equal(face_ids, np.flatnonzero(seen))
-    np.testing.assert_allclose(ply.vertices[ply.faces[0]], mesh.vertices[mesh.faces[face_ids[0]]], rtol=1e-6)
+    assert np.array_equal(ply.vertices[ply.faces], mesh.vertices[mesh.faces[face_ids]])
+
+
+def test_visible_mesh_ply_keeps_georeferenced_coordinates_exactly(cow_path):
+    """Doubles in the PLY: a mesh at UTM-sized coordinates comes back bit for bit (float32 would move
+    its vertices by up to 0.25 m at a northing of 5e6)."""
+    from visibility.batch import visible_mesh_ply
+
+    mesh = load_mesh(cow_path)
+    geo = load_mesh((mesh.vertices + [512345.678901, 5012345.678901, 123.456789], mesh.faces))
+    seen = np.zeros(len(geo.faces), bool)
+    seen[::3] = True
+    ply = trimesh.load(trimesh.util.wrap_as_stream(visible_mesh_ply(geo, seen)), file_type="ply", process=False)
+    raw = trimesh.exchange.ply.load_ply(trimesh.util.wrap_as_stream(visible_mesh_ply(geo, seen)))
+    face_ids = raw["metadata"]["_ply_raw"]["face"]["data"]["face_id"]
+    assert np.array_equal(face_ids, np.flatnonzero(seen))
+    assert np.array_equal(ply.vertices[ply.faces], geo.vertices[geo.faces[face_ids]])
+    assert len(ply.vertices) == len(np.unique(geo.faces[seen]))
 
 
 def test_thresholds(fox_local, cow_path, fox_cams):

@@ -430,16 +430,22 @@ def across_views(mesh: Mesh, views: list[View], columns: list, min_pixels: int =
 
 
 def visible_mesh_ply(mesh: Mesh, seen: np.ndarray) -> bytes:
-    """PLY (trimesh export, float32 vertices) of the faces in ``seen``, unreferenced vertices dropped, with a
-    per-face ``face_id`` property holding each face's index in the input mesh."""
-    import trimesh
-
+    """Binary PLY of the faces in ``seen``, unreferenced vertices dropped, with a per-face ``face_id``
+    property holding each face's index in the input mesh. Vertices are written as doubles, so a
+    georeferenced mesh keeps its coordinates exactly (trimesh's exporter writes float32)."""
     idx = np.flatnonzero(seen)
     faces = mesh.faces[idx]
     used, inverse = np.unique(faces, return_inverse=True)
-    tm = trimesh.Trimesh(mesh.vertices[used], inverse.reshape(-1, 3), process=False)
-    tm.face_attributes["face_id"] = idx.astype(np.int32)
-    return tm.export(file_type="ply")
+    vertex = np.ascontiguousarray(mesh.vertices[used], dtype="<f8")
+    face = np.zeros(len(idx), dtype=[("n", "u1"), ("v", "<i4", (3,)), ("face_id", "<i4")])
+    face["n"] = 3
+    face["v"] = inverse.reshape(-1, 3)
+    face["face_id"] = idx
+    header = ("ply\nformat binary_little_endian 1.0\n"
+              f"element vertex {len(vertex)}\nproperty double x\nproperty double y\nproperty double z\n"
+              f"element face {len(face)}\nproperty list uchar int vertex_indices\nproperty int face_id\n"
+              "end_header\n")
+    return header.encode("ascii") + vertex.tobytes() + face.tobytes()
 
 
 def write_across_views(out_dir: Path, mesh: Mesh, views: list[View], result: dict) -> None:
