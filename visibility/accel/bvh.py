@@ -80,9 +80,11 @@ Traversal
   per axis, ``e + pad`` for the ``lo`` planes and ``e - pad`` for the ``hi`` planes.
 
 Measured on the bunny, 1e6 random rays, 2 threads (``scripts/bench_bvh.py``): the float32 test and
-8-wide records took the traversal from 198 to 168 ms, the vector leaf test to ~150 ms; interleaving
-two rays per thread, a stream (breadth-first) traversal, branch-free child ordering and prefetching
-each gained 0-7 % and were left out.
+8-wide records took the traversal from 198 to 168 ms, the vector leaf test and full leaves to ~150 ms.
+Left out, each 0-7 % within noise: two rays interleaved per thread, up to 16 in flight (AMAC), a
+breadth-first ray-stream traversal, branch-free child ordering, prefetching the children, testing the
+previous ray's hit face first. A ray's traversal costs ~350 ns of CPU against ~150 ns when the same ray
+repeats (every branch predicted, every record cached): mispredictions and cache misses are what is left.
 """
 
 from __future__ import annotations
