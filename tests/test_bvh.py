@@ -708,6 +708,48 @@ def test_rays_from_beyond_tame_max_take_the_float64_box_test():
     assert (f >= 0).mean() > 0.5
 
 
+def test_non_unit_directions_and_tiny_scenes_take_the_float64_box_test():
+    """Directions far from unit length (the float32 test's clamp argument needs |d| ~ 1; at 1e46 its
+    inverse would round to 0) and scenes too small for float32 (pad below its subnormals) still get every
+    hit, bit for bit as the brute-force kernel."""
+    rng = np.random.default_rng(5)
+    V, F = box_mesh(np.full(3, -0.5), np.full(3, 0.5))
+    d = unit(rng.normal(size=(400, 3)))
+    o = -3.0 * d + rng.uniform(-0.3, 0.3, size=(400, 3))
+    want, _, _, _ = assert_same_as_kernel(V, F, o, d)
+    assert (want >= 0).mean() > 0.9
+    for scale in (1e-100, 1e-25, 0.5, 3.0, 1e46):
+        f, _, _, _ = assert_same_as_kernel(V, F, o, d * scale)
+        assert np.array_equal(f, want)
+    tiny = 1e-42
+    f, _, _, _ = assert_same_as_kernel(V * tiny, F, o * tiny, d)
+    assert np.array_equal(f, want)
+
+
+def test_pickled_bvh_casts_the_same():
+    """A BVH that has lost its records' alignment (pickled, copied) casts as before."""
+    import pickle
+
+    V, F = box_mesh(np.full(3, -0.5), np.full(3, 0.5))
+    b = BVH(V, F, np.ones(len(F), bool))
+    rng = np.random.default_rng(6)
+    d = unit(rng.normal(size=(300, 3)))
+    o = -3.0 * d + rng.uniform(-0.3, 0.3, size=(300, 3))
+    ok = np.ones(len(o), bool)
+    want = b.cast(o, d, ok)
+    for shift in range(1, 8):  # records at every 4-byte offset modulo 32
+        raw = np.empty(b.records.nbytes + 64, np.uint8)
+        off = (-raw.ctypes.data) % 32 + 4 * shift
+        buf = raw[off:off + b.records.nbytes]
+        buf[:] = b.records.view(np.uint8).reshape(-1)
+        c = pickle.loads(pickle.dumps(b))
+        c.records = buf.view(np.float32).reshape(b.records.shape)
+        c.record_refs = buf.view(np.int32).reshape(b.records.shape)
+        got = c.cast(o, d, ok)
+        for g, w in zip(got, want):
+            assert np.array_equal(g, w)
+
+
 class TestPinnedCases:
     """Rays that once exposed a fault, or sit exactly where a box test must be conservative."""
 

@@ -1,8 +1,9 @@
 """Scene: the mesh made ready once; ``cast(camera)`` for images, ``cast_rays(o, d)`` for arbitrary rays.
 
 ``cast`` uses the per-camera tile path (one centre of projection needs no 3D structure); ``cast_rays``
-uses a BVH, built on first use and kept. Both call the same Möller–Trumbore kernel on vertices made
-relative to the ray origin in float64, so the same rays give the same hits on either path.
+uses a BVH, built on first use and kept. Both run the same Möller–Trumbore kernel (the BVH as a vector
+copy with the same bits) on vertices made relative to the ray origin in float64, so the same rays give the
+same hits on either path.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import time
 import numpy as np
 
 from .accel import tiles
-from .accel.bvh import unit_rays
+from .accel.bvh import BVH, unit_rays
 from .hits import Hits, RayHits
 from .kernels import methods
 from .mesh import Mesh, load_mesh
@@ -57,7 +58,6 @@ class Scene:
     def bvh(self):
         """The BVH over the faces (binned SAH), built on first use and kept."""
         if self._bvh is None:
-            from .accel.bvh import BVH
             self._bvh = BVH(self.mesh.vertices, self.mesh.faces, self.face_ok)
         return self._bvh
 

@@ -1,7 +1,8 @@
 """A binned-SAH bounding volume hierarchy for arbitrary rays, traversed with the shared M-T kernel.
 
-``Scene.cast_rays`` uses this path; ``Scene.cast`` (one centre of projection) uses ``tiles``. Both call
-``visibility.kernels.mt.intersect`` on vertices made relative to the ray origin in float64, one
+``Scene.cast_rays`` uses this path; ``Scene.cast`` (one centre of projection) uses ``tiles``. Both run
+``visibility.kernels.mt.intersect`` (here as its four-lane vector copy ``_leaf_lanes``, the same bits per
+lane) on vertices made relative to the ray origin in float64, one
 ``vertex - origin`` subtraction per coordinate, so for rays from a camera centre the kernel receives the
 same bits on both paths, and the closest hit is chosen by the same rule: ``t < best_t``, or equal ``t``
 and a smaller (original) face id. The hierarchy only decides *which* faces are tested; it must never
@@ -58,8 +59,10 @@ Traversal
   ``t_near`` stays below the exact entry distance (pruning stays safe). Clamping ``J`` treats a
   component below ``1/INV_MAX`` as ``1/INV_MAX``: over any distance that matters (``<= 2 D_ray``) the
   ray then moves less than the pad. No NaN can arise (``J`` finite and non-zero, ``N`` finite, empty
-  lanes ``+-inf``). The test is used while ``D_ray <= TAME_MAX`` (products stay far inside float32's
-  range); other rays take the float64 test below on the same records.
+  lanes ``+-inf``). All of this assumes a unit direction and a scale float32 resolves, so the test is
+  used only while ``TAME_MIN <= D_ray <= TAME_MAX`` (products stay far inside float32's range, and
+  ``pad32 |J|`` far above its subnormals) and ``|d|^2`` is within ``UNIT_TOL`` of 1; other rays take the
+  float64 test below on the same records, which holds for any length.
 - **The box test, float64** (``_box_lanes``, for rays from beyond ``TAME_MAX``; exactly the scalar
   formula of ``_box_lanes_scalar`` per lane). Per axis ``t = (plane - origin) * inv`` with
   ``inv = 1/d`` and ``1/(+-0) = +-inf``; the near plane is ``lo`` when ``inv >= 0`` (``hi`` otherwise),
@@ -112,8 +115,12 @@ MAX_LEAF_SIZE = 4
 BOX_PAD_REL = 1e-12
 #: Box padding of the float32 box test, relative to ``D_ray``: ~50 times its rounding (module doc).
 BOX_PAD_REL32 = 1e-5
-#: Rays with ``D_ray`` above this take the float64 box test (float32 products would near overflow).
+#: The float32 box test is used for unit directions with ``TAME_MIN <= D_ray <= TAME_MAX``: above, its
+#: products near float32's overflow; below, the pad nears its subnormals (it fails at D_ray ~ 1e-42).
 TAME_MAX = 1e15
+TAME_MIN = 1e-30
+#: Largest ``| |d|^2 - 1 |`` of a direction the float32 box test takes (its clamp argument needs |d| ~ 1).
+UNIT_TOL = 1e-6
 #: Largest inverse-direction component of the float32 box test (module doc).
 INV_MAX = 1e20
 #: A stacked node is skipped only when its entry distance exceeds the current hit by this relative share.
@@ -600,7 +607,8 @@ def _store_lane(recf, r, q, nbox, c, centre):
 @njit(cache=True, inline="always")
 def _empty_lane(recf, reci, r, q):
     """A lane that is never entered: lo = +inf, hi = -inf fails every slab (no NaN can arise: the
-    shifted origin is finite and ``|1/d| >= 1``)."""
+    shifted origin is finite and the inverse direction non-zero, 1/d in float64 for finite d, J clamped
+    for the unit directions of the float32 test)."""
     for j in range(3):
         recf[r, j * WIDTH + q] = INF
         recf[r, (3 + j) * WIDTH + q] = -INF
@@ -785,7 +793,8 @@ def _box_lanes32(typingctx, recf, ref, onx, ony, onz, ofx, ofy, ofz, nx, ny, nz,
             return builder.shuffle_vector(v, ir.Constant(f_vec, ir.Undefined), zeros)
 
         def block(off):
-            return builder.load(builder.bitcast(builder.gep(row, [off]), f_vec.as_pointer()), align=32)
+            # no alignment assumed: a pickled or copied BVH need not keep _aligned_records' 64 bytes
+            return builder.load(builder.bitcast(builder.gep(row, [off]), f_vec.as_pointer()), align=4)
 
         def vmax(a, b):
             return builder.select(builder.fcmp_ordered(">", a, b), a, b)
@@ -1037,7 +1046,7 @@ def _cast(recf, reci, tri, face, centre, half_diag, stack_size,
             ey = oy - centre[1]
             ez = oz - centre[2]
             d_ray = math.sqrt(ex * ex + ey * ey + ez * ez) + half_diag
-            tame = d_ray <= TAME_MAX
+            tame = TAME_MIN <= d_ray <= TAME_MAX and abs(dx * dx + dy * dy + dz * dz - 1.0) <= UNIT_TOL
             sx = ix >= 0.0
             sy = iy >= 0.0
             sz = iz >= 0.0
@@ -1387,7 +1396,9 @@ class BVH:
         ----------
         origins : (N, 3) float64
         dirs : (N, 3) float64
-            Unit directions (``t`` is then a distance); used exactly as given.
+            Finite non-zero directions, used exactly as given; ``t`` is in units of their length (a
+            distance for unit ones, which ``Scene.cast_rays`` makes). Unit ones (to ``UNIT_TOL``) take the
+            float32 box test, others the float64 one.
         ok : (N,) bool
             Rays to cast; the others report a miss.
         cull_back : bool
