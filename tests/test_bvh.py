@@ -470,6 +470,27 @@ def test_structure_is_conservative_and_complete(mesh_dir):
     assert b.depth >= int(math.log2(used.sum() / bvh_mod.MAX_LEAF_SIZE))
 
 
+def test_record_bounds_are_never_subnormal():
+    """An icosphere has many coordinates exactly on the centre planes; rounded outward they would be
+    float32 subnormals (-1.4e-45), which cost the float32 box test a microcode assist each. Bounds stay
+    0 or normal, and still contain their faces."""
+    m = trimesh.creation.icosphere(subdivisions=3)
+    V, F = np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int32)
+    assert (V == 0).any()
+    b = BVH(V, F, np.ones(len(F), bool))
+    W = bvh_mod.WIDTH
+    bounds = b.records[:, :6 * W]
+    finite = np.isfinite(bounds)
+    assert not ((np.abs(bounds[finite]) < np.finfo(np.float32).tiny) & (bounds[finite] != 0)).any()
+    lo = b.records[0, :3 * W].reshape(3, W).astype(np.float64)
+    hi = b.records[0, 3 * W:6 * W].reshape(3, W).astype(np.float64)
+    pts = V - b.centre
+    used = np.isfinite(lo[0])
+    assert np.all(pts.min(axis=0) >= lo[:, used].min(axis=1)) and np.all(pts.max(axis=0) <= hi[:, used].max(axis=1))
+    o, d = hard_rays(V, F, np.random.default_rng(7), n_random=500)
+    assert_same_as_kernel(V, F, o, d)
+
+
 def test_degenerate_and_not_ok_faces_never_hit():
     V, F = box_mesh(np.full(3, -0.5), np.full(3, 0.5))
     face_ok = np.ones(len(F), bool)

@@ -594,14 +594,25 @@ _CNT = 7 * WIDTH
 _LOWEST_BIT = np.array([0] + [(m & -m).bit_length() - 1 for m in range(1, 1 << WIDTH)], np.int64)
 
 
+#: Smallest normal float32. Bounds are kept off the subnormals: a subnormal operand costs the float32
+#: box test a microcode assist per record (an icosphere, whose bounds often round outward from 0 to
+#: -1.4e-45, traversed 1.8x slower).
+_F32_TINY = np.float32(np.finfo(np.float32).tiny)
+
+
 @njit(cache=True, inline="always")
 def _store_lane(recf, r, q, nbox, c, centre):
-    """Box of build node ``c`` relative to ``centre``, rounded outward to float32, into lane ``q``."""
+    """Box of build node ``c`` relative to ``centre``, rounded outward to float32, into lane ``q``; a
+    subnormal bound moves outward to 0 or to the smallest normal."""
     for j in range(3):
-        lo = np.float32(nbox[c, j] - centre[j])
-        hi = np.float32(nbox[c, 3 + j] - centre[j])
-        recf[r, j * WIDTH + q] = np.nextafter(lo, np.float32(-INF))
-        recf[r, (3 + j) * WIDTH + q] = np.nextafter(hi, np.float32(INF))
+        lo = np.nextafter(np.float32(nbox[c, j] - centre[j]), np.float32(-INF))
+        hi = np.nextafter(np.float32(nbox[c, 3 + j] - centre[j]), np.float32(INF))
+        if abs(lo) < _F32_TINY:
+            lo = np.float32(0.0) if lo > 0 else -_F32_TINY
+        if abs(hi) < _F32_TINY:
+            hi = np.float32(0.0) if hi < 0 else _F32_TINY
+        recf[r, j * WIDTH + q] = lo
+        recf[r, (3 + j) * WIDTH + q] = hi
 
 
 @njit(cache=True, inline="always")
