@@ -748,14 +748,15 @@ def test_non_unit_directions_and_tiny_scenes_take_the_float64_box_test():
 
 
 def test_pickled_bvh_casts_the_same():
-    """A BVH that has lost its records' alignment (pickled, copied) casts as before."""
+    """A BVH that has lost its records' alignment (pickled, copied) casts as before, with both box tests
+    (near rays: float32; rays from beyond TAME_MAX: float64)."""
     import pickle
 
     V, F = box_mesh(np.full(3, -0.5), np.full(3, 0.5))
     b = BVH(V, F, np.ones(len(F), bool))
     rng = np.random.default_rng(6)
     d = unit(rng.normal(size=(300, 3)))
-    o = -3.0 * d + rng.uniform(-0.3, 0.3, size=(300, 3))
+    o = np.array([-3.0, -1e16])[np.arange(300) % 2, None] * d + rng.uniform(-0.3, 0.3, size=(300, 3))
     ok = np.ones(len(o), bool)
     want = b.cast(o, d, ok)
     for shift in range(1, 8):  # records at every 4-byte offset modulo 32

@@ -698,6 +698,41 @@ def _collapse(nbox, nfirst, ncount, centre, recf, reci):
     return n_rec
 
 
+def _element_align(data):
+    return 8 if isinstance(data.type.pointee, ir.DoubleType) else 4
+
+
+class _Lanes:
+    """IR plumbing shared by the vector kernels below: a row of a 2D array, vector loads and stores at
+    word offsets in it, and scalars broadcast to every lane. Loads and stores assume only the element's
+    own alignment: a pickled or copied BVH need not keep ``_aligned_records``' 64 bytes."""
+
+    def __init__(self, context, builder, arr_type, arr, row_index, row_words, n):
+        self.b = builder
+        self.n = n
+        self.i64 = ir.IntType(64)
+        self.i32 = ir.IntType(32)
+        self.zeros = ir.Constant(ir.VectorType(self.i32, n), [0] * n)
+        data = context.make_array(arr_type)(context, builder, arr).data
+        self.row = builder.gep(data, [builder.mul(row_index, ir.Constant(self.i64, row_words))])
+        self.align = _element_align(data)
+
+    def load(self, offset, vec_type):
+        """``n`` elements of the row from word ``offset`` (an int or an IR value)."""
+        off = ir.Constant(self.i64, offset) if isinstance(offset, int) else offset
+        return self.b.load(self.b.bitcast(self.b.gep(self.row, [off]), vec_type.as_pointer()), align=self.align)
+
+    def splat(self, x, vec_type):
+        v = self.b.insert_element(ir.Constant(vec_type, ir.Undefined), x, ir.Constant(self.i32, 0))
+        return self.b.shuffle_vector(v, ir.Constant(vec_type, ir.Undefined), self.zeros)
+
+    def store(self, context, arr_type, arr, offset, vec):
+        """``vec`` into a 1D array from element ``offset``."""
+        data = context.make_array(arr_type)(context, self.b, arr).data
+        ptr = self.b.bitcast(self.b.gep(data, [ir.Constant(self.i64, offset)]), vec.type.as_pointer())
+        self.b.store(vec, ptr, align=_element_align(data))
+
+
 @intrinsic
 def _box_lanes(typingctx, recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim, out):
     """Slab test of the ray against the WIDTH boxes of record ``ref``, as WIDTH-wide vector code.
@@ -713,22 +748,15 @@ def _box_lanes(typingctx, recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, s
     def codegen(context, builder, signature, args):
         (recf_v, ref_v, clx_v, cly_v, clz_v, chx_v, chy_v, chz_v, ix_v, iy_v, iz_v,
          sx_v, sy_v, sz_v, tlim_v, out_v) = args
-        i64 = ir.IntType(64)
-        i32 = ir.IntType(32)
         f_vec = ir.VectorType(ir.FloatType(), WIDTH)
         d_vec = ir.VectorType(ir.DoubleType(), WIDTH)
-        rec = context.make_array(signature.args[0])(context, builder, recf_v)
-        out = context.make_array(signature.args[-1])(context, builder, out_v)
-        row = builder.gep(rec.data, [builder.mul(ref_v, ir.Constant(i64, REC_WORDS))])
-        zeros = ir.Constant(ir.VectorType(i32, WIDTH), [0] * WIDTH)
+        lanes = _Lanes(context, builder, signature.args[0], recf_v, ref_v, REC_WORDS, WIDTH)
 
         def splat(x):
-            v = builder.insert_element(ir.Constant(d_vec, ir.Undefined), x, ir.Constant(i32, 0))
-            return builder.shuffle_vector(v, ir.Constant(d_vec, ir.Undefined), zeros)
+            return lanes.splat(x, d_vec)
 
         def block(k):
-            p = builder.bitcast(builder.gep(row, [ir.Constant(i64, k * WIDTH)]), f_vec.as_pointer())
-            return builder.fpext(builder.load(p, align=16), d_vec)
+            return builder.fpext(lanes.load(k * WIDTH, f_vec), d_vec)
 
         tn = splat(ir.Constant(ir.DoubleType(), 0.0))
         tf = splat(tlim_v)
@@ -741,8 +769,8 @@ def _box_lanes(typingctx, recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, s
             tn = builder.select(builder.fcmp_ordered(">", near, tn), near, tn)
             tf = builder.select(builder.fcmp_ordered("<", far, tf), far, tf)
         hit = builder.fcmp_ordered("<=", tn, tf)
-        builder.store(tn, builder.bitcast(out.data, d_vec.as_pointer()), align=8)
-        return builder.zext(builder.bitcast(hit, ir.IntType(WIDTH)), i64)
+        lanes.store(context, signature.args[-1], out_v, 0, tn)
+        return builder.zext(builder.bitcast(hit, ir.IntType(WIDTH)), ir.IntType(64))
 
     return sig, codegen
 
@@ -788,24 +816,17 @@ def _box_lanes32(typingctx, recf, ref, onx, ony, onz, ofx, ofy, ofz, nx, ny, nz,
     def codegen(context, builder, signature, args):
         (recf_v, ref_v, onx_v, ony_v, onz_v, ofx_v, ofy_v, ofz_v, nx_v, ny_v, nz_v, fx_v, fy_v, fz_v,
          jx_v, jy_v, jz_v, tlim_v, out_v) = args
-        i64 = ir.IntType(64)
-        i32 = ir.IntType(32)
         f_vec = ir.VectorType(ir.FloatType(), WIDTH)
         d_vec = ir.VectorType(ir.DoubleType(), WIDTH)
         fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(f_vec, [f_vec] * 3),
                                              f"llvm.fma.v{WIDTH}f32")
-        rec = context.make_array(signature.args[0])(context, builder, recf_v)
-        out = context.make_array(signature.args[-1])(context, builder, out_v)
-        row = builder.gep(rec.data, [builder.mul(ref_v, ir.Constant(i64, REC_WORDS))])
-        zeros = ir.Constant(ir.VectorType(i32, WIDTH), [0] * WIDTH)
+        lanes = _Lanes(context, builder, signature.args[0], recf_v, ref_v, REC_WORDS, WIDTH)
 
         def splat(x):
-            v = builder.insert_element(ir.Constant(f_vec, ir.Undefined), x, ir.Constant(i32, 0))
-            return builder.shuffle_vector(v, ir.Constant(f_vec, ir.Undefined), zeros)
+            return lanes.splat(x, f_vec)
 
         def block(off):
-            # no alignment assumed: a pickled or copied BVH need not keep _aligned_records' 64 bytes
-            return builder.load(builder.bitcast(builder.gep(row, [off]), f_vec.as_pointer()), align=4)
+            return lanes.load(off, f_vec)
 
         def vmax(a, b):
             return builder.select(builder.fcmp_ordered(">", a, b), a, b)
@@ -822,8 +843,8 @@ def _box_lanes32(typingctx, recf, ref, onx, ony, onz, ofx, ofy, ofz, nx, ny, nz,
         tn = vmax(vmax(near[0], near[1]), vmax(near[2], splat(ir.Constant(ir.FloatType(), 0.0))))
         tf = vmin(vmin(far[0], far[1]), vmin(far[2], splat(tlim_v)))
         hit = builder.fcmp_ordered("<=", tn, tf)
-        builder.store(builder.fpext(tn, d_vec), builder.bitcast(out.data, d_vec.as_pointer()), align=8)
-        return builder.zext(builder.bitcast(hit, ir.IntType(WIDTH)), i64)
+        lanes.store(context, signature.args[-1], out_v, 0, builder.fpext(tn, d_vec))
+        return builder.zext(builder.bitcast(hit, ir.IntType(WIDTH)), ir.IntType(64))
 
     return sig, codegen
 
@@ -842,22 +863,16 @@ def _leaf_lanes(typingctx, tri, blk, ox, oy, oz, dx, dy, dz, cull_back, out):
     def codegen(context, builder, signature, args):
         tri_v, blk_v, ox_v, oy_v, oz_v, dx_v, dy_v, dz_v, cull_v, out_v = args
         i64 = ir.IntType(64)
-        i32 = ir.IntType(32)
         dt = ir.DoubleType()
         vt = ir.VectorType(dt, L)
         bt = ir.VectorType(ir.IntType(1), L)
-        arr = context.make_array(signature.args[0])(context, builder, tri_v)
-        out = context.make_array(signature.args[-1])(context, builder, out_v)
-        row = builder.gep(arr.data, [builder.mul(blk_v, ir.Constant(i64, 9 * L))])
-        zeros = ir.Constant(ir.VectorType(i32, L), [0] * L)
+        lanes = _Lanes(context, builder, signature.args[0], tri_v, blk_v, 9 * L, L)
 
         def splat(x, ty=vt):
-            v = builder.insert_element(ir.Constant(ty, ir.Undefined), x, ir.Constant(i32, 0))
-            return builder.shuffle_vector(v, ir.Constant(ty, ir.Undefined), zeros)
+            return lanes.splat(x, ty)
 
         def coord(k):
-            return builder.load(builder.bitcast(builder.gep(row, [ir.Constant(i64, k * L)]), vt.as_pointer()),
-                                align=8)
+            return lanes.load(k * L, vt)
 
         sub, mul, add = builder.fsub, builder.fmul, builder.fadd
 
@@ -895,8 +910,7 @@ def _leaf_lanes(typingctx, tri, blk, ox, oy, oz, dx, dy, dz, cull_back, out):
         ok = builder.and_(ok, builder.not_(outside))
         band = builder.and_(ok, builder.or_(builder.or_(lt(u, hi), lt(v, hi)), lt(w, hi)))
         for k, x in enumerate((t, u, v)):
-            builder.store(x, builder.bitcast(builder.gep(out.data, [ir.Constant(i64, k * L)]), vt.as_pointer()),
-                          align=8)
+            lanes.store(context, signature.args[-1], out_v, k * L, x)
         m_ok = builder.zext(builder.bitcast(ok, ir.IntType(L)), i64)
         m_band = builder.zext(builder.bitcast(band, ir.IntType(L)), i64)
         return builder.or_(m_ok, builder.shl(m_band, ir.Constant(i64, L)))
