@@ -209,6 +209,21 @@ class Camera:
         R, t = look_at_pose(eye, target, up)
         return self.with_pose(R, t, name)
 
+    def scaled(self, scale: float) -> "Camera":
+        """The camera at ``scale`` times its resolution: size rounded (at least 1), K scaled by the exact
+        size ratio about the image corner (OpenCV pixel centres: ``c' = (c + 0.5) s - 0.5``), distortion and
+        pose unchanged."""
+        w = max(1, int(round(self.width * scale)))
+        h = max(1, int(round(self.height * scale)))
+        sx, sy = w / self.width, h / self.height
+        K = self.K.copy()
+        K[0, 0] *= sx
+        K[0, 1] *= sx
+        K[1, 1] *= sy
+        K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
+        K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
+        return Camera(K, self.dist, self.model, w, h, self.R, self.t, self.name, self.source)
+
     # ------------------------------------------------------------- intrinsics
     @property
     def distortion(self):

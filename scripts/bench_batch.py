@@ -56,12 +56,11 @@ def _placed_mesh(mesh_path: Path, out: Path) -> Path:
 def run_one(config: str, mesh: str, out_dir: str, scale: float) -> dict:
     """One batch in this process (the child side); returns what the parent reports."""
     from calib import load_cameras
-    from visibility import demo
     from visibility.batch import BatchOptions, run_batch
 
     cams = load_cameras(FOX)
     if scale != 1.0:
-        cams = [demo.scaled_camera(c, scale) for c in cams]
+        cams = [c.scaled(scale) for c in cams]
     cfg = CONFIGS[config]
     t0 = time.perf_counter()
     summary = run_batch(mesh, cams, out_dir, BatchOptions(workers=cfg["workers"], dask=cfg["dask"], progress=False))

@@ -38,7 +38,7 @@ def fox_path(calib_dir):
 
 @pytest.fixture(scope="module")
 def fox_cams(fox_path):
-    return [demo.scaled_camera(c, SCALE) for c in load_cameras(fox_path)]
+    return [c.scaled(SCALE) for c in load_cameras(fox_path)]
 
 
 @pytest.fixture(scope="module")
@@ -370,7 +370,7 @@ def test_points_outside_the_image_or_behind_are_not_visible(point_scene):
 def test_degenerate_faces_are_counted_and_never_seen(tmp_path):
     mesh = demo.demo_mesh()
     faces = np.vstack([mesh.faces, [[0, 0, 1], [5, 6, 5]]])  # two zero-area faces appended
-    cams = [demo.scaled_camera(c, 0.25) for c in demo.demo_cameras()[:2]]
+    cams = [c.scaled(0.25) for c in demo.demo_cameras()[:2]]
     summary = run_batch((mesh.vertices, faces), cams, tmp_path, BatchOptions(progress=False))
     assert summary["mesh"]["degenerate_faces"] == 2
     assert all(v["degenerate_faces_skipped"] == 2 for v in summary["views"])
@@ -379,7 +379,7 @@ def test_degenerate_faces_are_counted_and_never_seen(tmp_path):
 
 
 def test_mesh_outside_every_view_gives_empty_valid_outputs(tmp_path):
-    cams = [demo.scaled_camera(c, 0.1) for c in demo.demo_cameras()[:2]]
+    cams = [c.scaled(0.1) for c in demo.demo_cameras()[:2]]
     far = trimesh.creation.box().apply_translation([0, 0, -1000.0])  # far below the ground, out of view
     summary = run_batch(far, cams, tmp_path, BatchOptions(progress=False))
     assert all(v["pixels_hit"] == 0 and v["visible_faces"] == 0 for v in summary["views"])

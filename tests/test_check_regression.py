@@ -55,19 +55,6 @@ def _K(fx, fy, cx, cy):
     return [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
 
 
-def _scaled(camera: Camera, s: float) -> Camera:
-    """The camera at s times its resolution (OpenCV pixel centres: c' = (c + 0.5) s - 0.5), same lens."""
-    w, h = round(camera.width * s), round(camera.height * s)
-    sx, sy = w / camera.width, h / camera.height
-    K = camera.K.copy()
-    K[0, 0] *= sx
-    K[0, 1] *= sx
-    K[1, 1] *= sy
-    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
-    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-    return Camera(K, camera.dist, camera.model, w, h)
-
-
 # The real calibrations, numbers as in ../shared/data/calib (constructed directly, not through the readers).
 _OPENCV_SAMPLE = Camera(_K(657.46697810243404, 657.46697810243404, 319.5, 239.5),
                         [-0.41802327018241026, 0.50715243805833121, 0.0, 0.0, -0.57843596847939704], "opencv",
@@ -76,16 +63,16 @@ CAMERAS = {
     "opencv_sample": _OPENCV_SAMPLE,
     "opencv_sample_pinhole": Camera(_OPENCV_SAMPLE.K, None, "pinhole", 640, 480),
     # ros_camera_info_kodak_sp360.yaml, 1440x1440 at half resolution
-    "kodak_sp360": _scaled(Camera(_K(559.7772332675477, 537.9001480261843, 654.6891822497959, 757.5374958985061),
+    "kodak_sp360": Camera(_K(559.7772332675477, 537.9001480261843, 654.6891822497959, 757.5374958985061),
                                   [-0.1710342568253523, 0.01562344385534763, -0.006842079559350427,
-                                   0.005880933792022186, 0.0], "opencv", 1440, 1440), 0.5),
+                                   0.005880933792022186, 0.0], "opencv", 1440, 1440).scaled(0.5),
     # kalibr_imucam_chain_equidistant.yaml cam0, 816x960 at 3/4
-    "kalibr_cam0": _scaled(Camera(_K(497.81111262347383, 497.8055103598601, 396.48820025924294, 463.4451903675188),
+    "kalibr_cam0": Camera(_K(497.81111262347383, 497.8055103598601, 396.48820025924294, 463.4451903675188),
                                   [-0.029225109913193572, 0.02082403492287568, -0.03194158971070967,
-                                   0.0165934134408496], "fisheye", 816, 960), 0.75),
+                                   0.0165934134408496], "fisheye", 816, 960).scaled(0.75),
     # nerf_transforms_instant_ngp_fox.json, 1080x1920 at half resolution
-    "fox": _scaled(Camera(_K(1375.52, 1374.49, 554.058, 964.768), [0.0578421, -0.0805099, -0.000980296, 0.00015575],
-                          "opencv", 1080, 1920), 0.5),
+    "fox": Camera(_K(1375.52, 1374.49, 554.058, 964.768), [0.0578421, -0.0805099, -0.000980296, 0.00015575],
+                          "opencv", 1080, 1920).scaled(0.5),
 }
 
 #: Viewing directions (from the mesh centre to the camera) and where the mesh centre is put in the image

@@ -532,3 +532,23 @@ def test_project_marks_points_beyond_the_fold_invalid():
     assert valid.tolist() == [True, True, False, False]
     # beyond the fold the image radius shrinks again: the folded point lands nearer the centre than the fold
     assert abs(px[2, 0] - 319.5) < abs(px[1, 0] - 319.5)
+
+
+@pytest.mark.parametrize("model, dist", [("pinhole", []), ("opencv", [-0.1, 0.02, 1e-3, -1e-3, 0.0]),
+                                         ("fisheye", [-0.05, 0.01, 0.0, 0.0])])
+@pytest.mark.parametrize("scale", [0.5, 0.25, 2.0])
+def test_scaled_camera_keeps_pixel_centres_in_place(model, dist, scale):
+    """``Camera.scaled``: a world point lands at ``(u + 0.5) s - 0.5`` in the scaled image (OpenCV pixel
+    centres, image corner fixed), same distortion and pose, size ``round(W s)`` x ``round(H s)``."""
+    K = [[500.0, 0.3, 319.5], [0.0, 505.0, 239.5], [0.0, 0.0, 1.0]]
+    cam = Camera(K, dist, model, 640, 480).look_at((0.3, -4.0, 1.0), (0.0, 0.0, 0.0))
+    small = cam.scaled(scale)
+    assert (small.width, small.height) == (round(640 * scale), round(480 * scale))
+    np.testing.assert_allclose(small.R, cam.R, atol=1e-15)
+    np.testing.assert_allclose(small.t, cam.t, atol=1e-15)
+    assert small.model == cam.model and np.array_equal(small.dist, cam.dist)
+    pts = np.random.default_rng(0).uniform(-0.8, 0.8, size=(200, 3))
+    uv, ok = cam.project(pts)
+    uv_s, ok_s = small.project(pts)
+    assert ok.all() and ok_s.all()
+    np.testing.assert_allclose(uv_s, (uv + 0.5) * scale - 0.5, rtol=0, atol=1e-9)

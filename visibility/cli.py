@@ -177,7 +177,7 @@ def _load_inputs(args):
     if poses:
         cameras = place_cameras(cameras, poses)
     if args.scale != 1.0:
-        cameras = [demo.scaled_camera(c, args.scale) for c in cameras]
+        cameras = [c.scaled(args.scale) for c in cameras]
     mesh = load_mesh(args.mesh) if args.mesh is not None else load_mesh(demo.demo_mesh())
     return cameras, calib_source, mesh, (args.mesh or demo.DEMO_MESH_NAME)
 

@@ -48,7 +48,6 @@ def run_check(args) -> int:
 
     from .batch import BatchError, make_views
     from .check import check_view, write_check
-    from .demo import scaled_camera
     from .mesh import MeshError, load_mesh
     from .raster import RasterUnavailable, ensure_available
     from .scene import Scene
@@ -66,7 +65,7 @@ def run_check(args) -> int:
 
     scene = Scene(mesh, backface=args.backface)
     for view in views:
-        camera = view.camera if args.scale == 1.0 else scaled_camera(view.camera, args.scale)
+        camera = view.camera if args.scale == 1.0 else view.camera.scaled(args.scale)
         try:
             result = check_view(camera, mesh, backface=args.backface, scene=scene, oversample=args.oversample)
         except RasterUnavailable as exc:

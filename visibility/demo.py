@@ -148,18 +148,3 @@ def place_mesh(mesh, cameras, fraction: float = 0.5) -> trimesh.Trimesh:
     return trimesh.Trimesh(verts, tm.faces, process=False)
 
 
-def scaled_camera(camera, scale: float):
-    """The camera at ``scale`` times its resolution: size rounded, K scaled by the exact size ratio about
-    the image corner (OpenCV convention: ``c' = (c + 0.5) s - 0.5``), distortion and pose unchanged."""
-    from calib import Camera
-
-    w = max(1, int(round(camera.width * scale)))
-    h = max(1, int(round(camera.height * scale)))
-    sx, sy = w / camera.width, h / camera.height
-    K = camera.K.copy()
-    K[0, 0] *= sx
-    K[0, 1] *= sx
-    K[1, 1] *= sy
-    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
-    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-    return Camera(K, camera.dist, camera.model, w, h, camera.R, camera.t, camera.name, camera.source)
