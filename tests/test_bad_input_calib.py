@@ -15,29 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from calib_samples import OPENCV_YAML, ROS_YAML
 
-from calib import Camera, CalibrationError
+from calib import CalibrationError, Camera
 from calib.readers import load_cameras, write_colmap_binary
-
-OPENCV_YAML = """%YAML:1.0
-image_width: 640
-image_height: 480
-camera_matrix: !!opencv-matrix
-   rows: 3
-   cols: 3
-   dt: d
-   data: [ 500., 0., 319.5, 0., 500., 239.5, 0., 0., 1. ]
-distortion_coefficients: !!opencv-matrix
-   rows: 5
-   cols: 1
-   dt: d
-   data: [ -0.1, 0.01, 0., 0., 0. ]
-extrinsic_parameters: !!opencv-matrix
-   rows: 1
-   cols: 6
-   dt: d
-   data: [ 0.1, 0.2, 0.3, 10., 20., 500. ]
-"""
 
 OPENCV_XML = """<?xml version="1.0"?>
 <opencv_storage>
@@ -50,20 +31,6 @@ OPENCV_XML = """<?xml version="1.0"?>
   <rows>4</rows><cols>1</cols><dt>d</dt>
   <data>-0.1 0.01 0. 0.</data></distortion_coefficients>
 </opencv_storage>
-"""
-
-ROS_YAML = """image_width: 640
-image_height: 480
-camera_name: left
-camera_matrix:
-  rows: 3
-  cols: 3
-  data: [500, 0, 319.5, 0, 500, 239.5, 0, 0, 1]
-distortion_model: plumb_bob
-distortion_coefficients:
-  rows: 1
-  cols: 5
-  data: [-0.1, 0.01, 0, 0, 0]
 """
 
 KALIBR_YAML = """%YAML:1.0

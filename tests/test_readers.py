@@ -14,13 +14,21 @@ import struct
 import cv2
 import numpy as np
 import pytest
+from calib_samples import OPENCV_YAML, ROS_YAML
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 import calib
-from calib import Camera, CalibrationError
-from calib.readers import FORMATS, colmap, detect_format, load_cameras, write_colmap_binary, write_colmap_text
+from calib import CalibrationError, Camera
+from calib.readers import (
+    FORMATS,
+    colmap,
+    detect_format,
+    load_cameras,
+    write_colmap_binary,
+    write_colmap_text,
+)
 
 OPENCV_SAMPLE = "opencv_sample_out_camera_data.yml"
 ROS_KODAK = "ros_camera_info_kodak_sp360.yaml"
@@ -304,35 +312,6 @@ def test_opencv_storage_round_trip_property(tmp_path_factory, calibration):
 
 
 # ============================================================================ detection
-OPENCV_YAML = """%YAML:1.0
-image_width: 640
-image_height: 480
-camera_matrix: !!opencv-matrix
-   rows: 3
-   cols: 3
-   dt: d
-   data: [ 500., 0., 319.5, 0., 500., 239.5, 0., 0., 1. ]
-distortion_coefficients: !!opencv-matrix
-   rows: 5
-   cols: 1
-   dt: d
-   data: [ -0.1, 0.01, 0., 0., 0. ]
-"""
-
-ROS_YAML = """image_width: 640
-image_height: 480
-camera_name: left
-camera_matrix:
-  rows: 3
-  cols: 3
-  data: [500, 0, 319.5, 0, 500, 239.5, 0, 0, 1]
-distortion_model: plumb_bob
-distortion_coefficients:
-  rows: 1
-  cols: 5
-  data: [-0.1, 0.01, 0, 0, 0]
-"""
-
 KALIBR_YAML = """%YAML:1.0
 cam0:
   camera_model: pinhole
