@@ -315,25 +315,9 @@ def _plain_mt_hits(a, b, c, d):
     return (det != 0) & (t > 0) & (u >= 0) & (v >= 0) & (u + v <= 1)
 
 
-def _random_shared_edges(rng, n):
-    """Faces ABC and BAD sharing edge AB, scales log-uniform over 1e-2..1e4, and a ray from a random origin
-    through an exact edge point, kept where C and D lie on opposite sides of the plane (O, A, B): the ray
-    passes from one face to the other and must hit one of them."""
-    scale = 10 ** rng.uniform(-2, 4, size=(n, 1))
-    A, B, C, D = (rng.normal(size=(n, 3)) * scale for _ in range(4))
-    s = rng.uniform(0.01, 0.99, size=(n, 1))
-    O = rng.normal(size=(n, 3)) * scale * 10 ** rng.uniform(0, 2, size=(n, 1))
-    d = A + s * (B - A) - O
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    plane = np.cross(A - O, B - O)
-    crossing = np.einsum("ij,ij->i", plane, C - O) * np.einsum("ij,ij->i", plane, D - O) < 0
-    k = crossing
-    return A[k] - O[k], B[k] - O[k], C[k] - O[k], D[k] - O[k], d[k]
-
-
 def test_watertight_rule_closes_shared_edges_where_plain_mt_leaks():
     rng = np.random.default_rng(2026)
-    a, b, c, dd, d = _random_shared_edges(rng, 200_000)
+    a, b, c, dd, d = cases.shared_edges(rng, 200_000)
     plain = _plain_mt_hits(a, b, c, d) | _plain_mt_hits(b, a, dd, d)
     engine = _engine_hits(a, b, c, d) | _engine_hits(b, a, dd, d)
     assert (~plain).sum() > 100, "the case must be hard: plain M-T leaks on some of these rays"
@@ -341,36 +325,18 @@ def test_watertight_rule_closes_shared_edges_where_plain_mt_leaks():
 
 
 def test_watertight_rule_closes_vertex_fans():
-    """Rays exactly through the centre vertex of a random fan of 3..9 faces seen from one side."""
+    """Rays exactly through the centre vertex of a random fan of 3..9 faces seen from one side
+    (``cases.vertex_fans``); a ray leaks when no face of its fan hits."""
     rng = np.random.default_rng(11)
-    leaks_plain = leaks_engine = total = 0
-    for _ in range(4000):
-        k = rng.integers(3, 10)
-        scale = 10 ** rng.uniform(-2, 4)
-        V = rng.normal(size=3) * scale
-        normal = rng.normal(size=3)
-        normal /= np.linalg.norm(normal)
-        e1 = np.cross(normal, [1.0, 0, 0] if abs(normal[0]) < 0.9 else [0, 1.0, 0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(normal, e1)
-        theta = np.sort(rng.uniform(0, 2 * np.pi, k))
-        gaps = np.diff(np.concatenate([theta, theta[:1] + 2 * np.pi]))
-        if gaps.max() >= np.pi * 0.9:  # the fan must surround the vertex
-            continue
-        r = scale * rng.uniform(0.2, 1.0, k)
-        ring = V + r[:, None] * (np.cos(theta)[:, None] * e1 + np.sin(theta)[:, None] * e2) \
-            + 0.1 * scale * rng.normal(size=(k, 1)) * normal
-        O = V + scale * 10 ** rng.uniform(0, 2) * (normal + 0.3 * rng.normal(size=3))
-        d = (V - O) / np.linalg.norm(V - O)
-        a = np.broadcast_to(V - O, (k, 3)).copy()
-        b, c = ring - O, np.roll(ring, -1, axis=0) - O
-        dk = np.broadcast_to(d, (k, 3)).copy()
-        facing = np.cross(b - a, c - a) @ d
-        if not (np.all(facing < 0) or np.all(facing > 0)):  # seen from O the fan must not fold over
-            continue
-        total += 1
-        leaks_plain += not _plain_mt_hits(a, b, c, dk).any()
-        leaks_engine += not _engine_hits(a, b, c, dk).any()
+    a, b, c, d, fan = cases.vertex_fans(rng, 4000)
+    _, fan = np.unique(fan, return_inverse=True)  # a fan that found no valid shape is left out
+    total = int(fan.max()) + 1
+    hit_plain = np.zeros(total, bool)
+    hit_engine = np.zeros(total, bool)
+    np.logical_or.at(hit_plain, fan, _plain_mt_hits(a, b, c, d))
+    np.logical_or.at(hit_engine, fan, _engine_hits(a, b, c, d))
+    leaks_plain = int((~hit_plain).sum())
+    leaks_engine = int((~hit_engine).sum())
     assert total > 1000
     assert leaks_plain > 0, "the case must be hard: plain M-T leaks at some of these vertices"
     assert leaks_engine == 0, f"{leaks_engine} of {total} rays through fan vertices leak"
