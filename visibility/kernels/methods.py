@@ -268,7 +268,10 @@ def barycentric_2d(pax, pay, paz, pbx, pby, pbz, pcx, pcy, pcz, x, y, ray_z, cul
 
 @njit(cache=True)
 def moller_trumbore_watertight_f32(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back):
-    """``mt.intersect`` line for line in the inputs' type, with ``EDGE_BAND_F32`` as the band."""
+    """``mt.intersect`` line for line in the inputs' type, with ``EDGE_BAND_F32`` as the band. Kept apart
+    from ``mt.intersect`` because its band cases go to the paper's full test (``watertight_weights``, which
+    recomputes an edge function that is exactly 0 in float32 in double); the engine's float64-only
+    fallback (``mt.watertight_inside``) has no use for that step and stays the smaller kernel."""
     zero = like(dx, 0.0)
     one = like(dx, 1.0)
     band = like(dx, EDGE_BAND_F32)

@@ -100,25 +100,31 @@ def _miss(ok, t, u, v):
     return t, np.where(ok, u, 0).astype(np.float64), np.where(ok, v, 0).astype(np.float64)
 
 
-def moller_trumbore_pairs(a, b, c, d, cull_back=False, eps=0.0):
-    """Cramer's rule; ``|det| <= eps`` misses. (N, 3) inputs of one float dtype; returns (N,) float64 t, u, v."""
+def _cramer(a, b, c, d):
+    """M-T's solve of ``[-D, B-A, C-A] (t, u, v)^T = -A`` by Cramer's rule: (det, u, v, t), inf/NaN where
+    det is 0 (the callers mask those)."""
     one = a.dtype.type(1)
     e1, e2 = b - a, c - a
-    p = np.stack([d[:, 1] * e2[:, 2] - d[:, 2] * e2[:, 1], d[:, 2] * e2[:, 0] - d[:, 0] * e2[:, 2],
-                  d[:, 0] * e2[:, 1] - d[:, 1] * e2[:, 0]], axis=1)
+    p = _cross(d, e2)
     det = _dot(e1, p)
-    ok = np.abs(det) > a.dtype.type(eps)
-    if cull_back:
-        ok &= ~(det < 0)
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = one / det
         s = -a
         u = _dot(s, p) * inv
-        q = np.stack([s[:, 1] * e1[:, 2] - s[:, 2] * e1[:, 1], s[:, 2] * e1[:, 0] - s[:, 0] * e1[:, 2],
-                      s[:, 0] * e1[:, 1] - s[:, 1] * e1[:, 0]], axis=1)
+        q = _cross(s, e1)
         v = _dot(d, q) * inv
         t = _dot(e2, q) * inv
-        ok &= (t > 0) & (u >= 0) & (v >= 0) & (u + v <= one)
+    return det, u, v, t
+
+
+def moller_trumbore_pairs(a, b, c, d, cull_back=False, eps=0.0):
+    """Cramer's rule; ``|det| <= eps`` misses. (N, 3) inputs of one float dtype; returns (N,) float64 t, u, v."""
+    det, u, v, t = _cramer(a, b, c, d)
+    ok = np.abs(det) > a.dtype.type(eps)
+    if cull_back:
+        ok &= ~(det < 0)
+    with np.errstate(invalid="ignore"):
+        ok &= (t > 0) & (u >= 0) & (v >= 0) & (u + v <= a.dtype.type(1))
     return _miss(ok, t, u, v)
 
 
@@ -219,21 +225,11 @@ def moller_trumbore_watertight_pairs(a, b, c, d, cull_back=False, band=None):
     f = a.dtype.type
     band = f(EDGE_BAND if a.dtype == np.float64 else EDGE_BAND_F32) if band is None else f(band)
     one = f(1)
-    e1, e2 = b - a, c - a
-    p = np.stack([d[:, 1] * e2[:, 2] - d[:, 2] * e2[:, 1], d[:, 2] * e2[:, 0] - d[:, 0] * e2[:, 2],
-                  d[:, 0] * e2[:, 1] - d[:, 1] * e2[:, 0]], axis=1)
-    det = _dot(e1, p)
+    det, u, v, t = _cramer(a, b, c, d)
     ok = (det > 0) | (det < 0)
     if cull_back:
         ok &= ~(det < 0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        inv = one / det
-        s = -a
-        u = _dot(s, p) * inv
-        q = np.stack([s[:, 1] * e1[:, 2] - s[:, 2] * e1[:, 1], s[:, 2] * e1[:, 0] - s[:, 0] * e1[:, 2],
-                      s[:, 0] * e1[:, 1] - s[:, 1] * e1[:, 0]], axis=1)
-        v = _dot(d, q) * inv
-        t = _dot(e2, q) * inv
         w = one - u - v
         ok &= (t > 0) & ~((u < -band) | (v < -band) | (w < -band))
         near = (u < band) | (v < band) | (w < band)
