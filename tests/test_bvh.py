@@ -444,23 +444,29 @@ def test_structure_is_conservative_and_complete(mesh_dir):
     # gather, for every record lane, the blocks below it
     seen = np.zeros(len(b.leaf_face), int)
 
+    child = refs[:, bvh_mod._CHILD:bvh_mod._CHILD + W]
+    assert np.all(child >= 0) and np.all(refs[:, bvh_mod._CHILD + W:] == 0)
+    ref_of, count_of = child >> bvh_mod._COUNT_BITS, child & bvh_mod._COUNT_MASK
+    assert np.all(count_of <= bvh_mod.LEAF_WIDTH)
+
     def below(r, q):
-        ref, cnt = refs[r, bvh_mod._REF + q], refs[r, bvh_mod._CNT + q]
+        ref, cnt = ref_of[r, q], count_of[r, q]
         if cnt > 0:
             assert cnt == used[ref].sum()
             return [ref]
         out = []
         for qq in range(W):
-            if refs[ref, bvh_mod._CNT + qq] > 0 or refs[ref, bvh_mod._REF + qq] > 0:
+            if rec[ref, qq] != np.inf:
                 out += below(ref, qq)
         return out
 
     for r in range(len(rec)):
         for q in range(W):
             if rec[r, q] == np.inf:  # empty lane
+                assert child[r, q] == 0
                 continue
             blocks = below(r, q)
-            if refs[r, bvh_mod._CNT + q] > 0:
+            if count_of[r, q] > 0:
                 seen[blocks] += 1
             pts = tri[blocks][used[blocks]].reshape(-1, 3) - b.centre
             lo = rec[r, [q, W + q, 2 * W + q]]

@@ -551,9 +551,10 @@ def _number_leaves(reci, n_rec):
     k = 0
     for r in range(n_rec):
         for q in range(WIDTH):
-            if reci[r, _CNT + q] > 0:
-                first[k] = reci[r, _REF + q]
-                reci[r, _REF + q] = k
+            w = reci[r, _CHILD + q]
+            if w & _COUNT_MASK:
+                first[k] = w >> _COUNT_BITS
+                reci[r, _CHILD + q] = (k << _COUNT_BITS) | (w & _COUNT_MASK)
                 k += 1
     return first[:k].copy()
 
@@ -586,10 +587,15 @@ WIDTH = 8
 #: Faces per leaf block, tested at once by ``_leaf_lanes`` (8 lanes, with leaves of up to 8, was slower).
 LEAF_WIDTH = MAX_LEAF_SIZE
 #: 32-bit words per record: boxes as ``lo_x[W] lo_y[W] lo_z[W] hi_x[W] hi_y[W] hi_z[W]`` (float32),
-#: then ``ref[W]`` and ``count[W]`` (int32). 256 bytes for WIDTH = 8: four cache lines.
+#: then ``child[W]`` (int32, ``ref << _COUNT_BITS | count``) and W unused words, which keep records on
+#: 64-byte boundaries. 256 bytes for WIDTH = 8: four cache lines.
 REC_WORDS = 8 * WIDTH
-_REF = 6 * WIDTH
-_CNT = 7 * WIDTH
+_CHILD = 6 * WIDTH
+#: A child word: ``count`` (0: the record ``ref``; 1 to LEAF_WIDTH: the leaf block ``ref`` with that many
+#: faces) in its low bits, ``ref`` above, below ``MAX_REF``: a child word is a non-negative int32.
+_COUNT_BITS = 3
+_COUNT_MASK = (1 << _COUNT_BITS) - 1
+MAX_REF = 1 << (31 - _COUNT_BITS)
 #: Index of the lowest set bit of a lane mask.
 _LOWEST_BIT = np.array([0] + [(m & -m).bit_length() - 1 for m in range(1, 1 << WIDTH)], np.int64)
 
@@ -623,8 +629,8 @@ def _empty_lane(recf, reci, r, q):
     for j in range(3):
         recf[r, j * WIDTH + q] = INF
         recf[r, (3 + j) * WIDTH + q] = -INF
-    reci[r, _REF + q] = -1
-    reci[r, _CNT + q] = 0
+    reci[r, _CHILD + q] = 0
+    reci[r, _CHILD + WIDTH + q] = 0
 
 
 @njit(cache=True)
@@ -636,8 +642,8 @@ def _collapse(nbox, nfirst, ncount, centre, recf, reci):
     kids = np.empty(WIDTH, np.int64)
     if ncount[0] > 0:
         _store_lane(recf, 0, 0, nbox, 0, centre)
-        reci[0, _REF] = nfirst[0]
-        reci[0, _CNT] = ncount[0]
+        reci[0, _CHILD] = (nfirst[0] << _COUNT_BITS) | ncount[0]
+        reci[0, _CHILD + WIDTH] = 0
         for q in range(1, WIDTH):
             _empty_lane(recf, reci, 0, q)
         return 1
@@ -685,12 +691,11 @@ def _collapse(nbox, nfirst, ncount, centre, recf, reci):
                 continue
             c = kids[q]
             _store_lane(recf, r, q, nbox, c, centre)
+            reci[r, _CHILD + WIDTH + q] = 0
             if ncount[c] > 0:
-                reci[r, _REF + q] = nfirst[c]
-                reci[r, _CNT + q] = ncount[c]
+                reci[r, _CHILD + q] = (nfirst[c] << _COUNT_BITS) | ncount[c]
             else:
-                reci[r, _REF + q] = n_rec
-                reci[r, _CNT + q] = 0
+                reci[r, _CHILD + q] = n_rec << _COUNT_BITS
                 st_k[sp] = c
                 st_r[sp] = n_rec
                 sp += 1
@@ -733,6 +738,103 @@ class _Lanes:
         self.b.store(vec, ptr, align=_element_align(data))
 
 
+def _slab64_ir(builder, lanes, cl, ch, inv, s, t_lim):
+    """IR of the float64 slab test on the WIDTH boxes of ``lanes``' record (see ``_box_lanes``): returns
+    (t_near <WIDTH x double>, hit <WIDTH x i1>)."""
+    f_vec = ir.VectorType(ir.FloatType(), WIDTH)
+    d_vec = ir.VectorType(ir.DoubleType(), WIDTH)
+
+    def splat(x):
+        return lanes.splat(x, d_vec)
+
+    def block(k):
+        return builder.fpext(lanes.load(k * WIDTH, f_vec), d_vec)
+
+    tn = splat(ir.Constant(ir.DoubleType(), 0.0))
+    tf = splat(t_lim)
+    for k in range(3):
+        t_lo = builder.fmul(builder.fsub(block(k), splat(cl[k])), splat(inv[k]))
+        t_hi = builder.fmul(builder.fsub(block(3 + k), splat(ch[k])), splat(inv[k]))
+        near = builder.select(s[k], t_lo, t_hi)
+        far = builder.select(s[k], t_hi, t_lo)
+        tn = builder.select(builder.fcmp_ordered(">", near, tn), near, tn)
+        tf = builder.select(builder.fcmp_ordered("<", far, tf), far, tf)
+    return tn, builder.fcmp_ordered("<=", tn, tf)
+
+
+def _slab32_ir(builder, lanes, on, of, n, f, j, t_lim32):
+    """IR of the float32 slab test on the WIDTH boxes of ``lanes``' record (see ``_box_lanes32``):
+    returns (t_near <WIDTH x float>, hit <WIDTH x i1>)."""
+    f_vec = ir.VectorType(ir.FloatType(), WIDTH)
+    fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(f_vec, [f_vec] * 3),
+                                         f"llvm.fma.v{WIDTH}f32")
+
+    def splat(x):
+        return lanes.splat(x, f_vec)
+
+    def vmax(a, b):
+        return builder.select(builder.fcmp_ordered(">", a, b), a, b)
+
+    def vmin(a, b):
+        return builder.select(builder.fcmp_ordered("<", a, b), a, b)
+
+    near, far = [], []
+    for k in range(3):
+        vj = splat(j[k])
+        near.append(builder.call(fma, [lanes.load(on[k], f_vec), vj, splat(n[k])]))
+        far.append(builder.call(fma, [lanes.load(of[k], f_vec), vj, splat(f[k])]))
+    tn = vmax(vmax(near[0], near[1]), vmax(near[2], splat(ir.Constant(ir.FloatType(), 0.0))))
+    tf = vmin(vmin(far[0], far[1]), vmin(far[2], splat(t_lim32)))
+    return tn, builder.fcmp_ordered("<=", tn, tf)
+
+
+def _sort_network(n):
+    """Bitonic sorting network for ``n`` (a power of two) lanes, descending: per step the partner of
+    each lane and whether the lane keeps the larger of the pair."""
+    steps = []
+    size = 2
+    while size <= n:
+        stride = size // 2
+        while stride >= 1:
+            steps.append(([i ^ stride for i in range(n)],
+                          [int((i < (i ^ stride)) == ((i & size) == 0)) for i in range(n)]))
+            stride //= 2
+        size *= 2
+    return steps
+
+
+def _push_ir(context, builder, lanes, tn32, hit, stack_type, stack, sp):
+    """IR of the stack push: child keys ``bits(t_near) << 32 | child word`` (t_near >= +0, so the keys
+    order as the distances), the hit ones sorted descending into ``stack[sp .. sp + WIDTH)`` (missed
+    lanes as 0, after them), and the nearest taken by a min reduction, off the sorting network's path.
+    Returns (nearest key, number of hits) as i64."""
+    i64 = ir.IntType(64)
+    k_vec = ir.VectorType(i64, WIDTH)
+    w_vec = ir.VectorType(ir.IntType(32), WIDTH)
+    child = builder.zext(lanes.load(_CHILD, w_vec), k_vec)
+    t_bits = builder.zext(builder.bitcast(tn32, w_vec), k_vec)
+    key = builder.or_(builder.shl(t_bits, ir.Constant(k_vec, [32] * WIDTH)), child)
+    umin = cgutils.get_or_insert_function(builder.module, ir.FunctionType(i64, [k_vec]),
+                                          f"llvm.vector.reduce.umin.v{WIDTH}i64")
+    nearest = builder.call(umin, [builder.select(hit, key, ir.Constant(k_vec, [(1 << 64) - 1] * WIDTH))])
+    y = builder.select(hit, key, ir.Constant(k_vec, [0] * WIDTH))
+    for partner, keep_max in _sort_network(WIDTH):
+        other = builder.shuffle_vector(y, ir.Constant(k_vec, ir.Undefined), ir.Constant(w_vec, partner))
+        gt = builder.icmp_unsigned(">", y, other)
+        y = builder.select(ir.Constant(ir.VectorType(ir.IntType(1), WIDTH), keep_max),
+                           builder.select(gt, y, other), builder.select(gt, other, y))
+    data = context.make_array(stack_type)(context, builder, stack).data
+    builder.store(y, builder.bitcast(builder.gep(data, [sp]), k_vec.as_pointer()), align=8)
+    mask = builder.bitcast(hit, ir.IntType(WIDTH))
+    popcount = cgutils.get_or_insert_function(
+        builder.module, ir.FunctionType(ir.IntType(WIDTH), [ir.IntType(WIDTH)]), f"llvm.ctpop.i{WIDTH}")
+    return nearest, builder.zext(builder.call(popcount, [mask]), i64)
+
+
+def _mask_ir(builder, hit):
+    return builder.zext(builder.bitcast(hit, ir.IntType(WIDTH)), ir.IntType(64))
+
+
 @intrinsic
 def _box_lanes(typingctx, recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim, out):
     """Slab test of the ray against the WIDTH boxes of record ``ref``, as WIDTH-wide vector code.
@@ -746,31 +848,30 @@ def _box_lanes(typingctx, recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, s
     sig = types.int64(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim, out)
 
     def codegen(context, builder, signature, args):
-        (recf_v, ref_v, clx_v, cly_v, clz_v, chx_v, chy_v, chz_v, ix_v, iy_v, iz_v,
-         sx_v, sy_v, sz_v, tlim_v, out_v) = args
-        f_vec = ir.VectorType(ir.FloatType(), WIDTH)
-        d_vec = ir.VectorType(ir.DoubleType(), WIDTH)
+        recf_v, ref_v, *ray, tlim_v, out_v = args
         lanes = _Lanes(context, builder, signature.args[0], recf_v, ref_v, REC_WORDS, WIDTH)
-
-        def splat(x):
-            return lanes.splat(x, d_vec)
-
-        def block(k):
-            return builder.fpext(lanes.load(k * WIDTH, f_vec), d_vec)
-
-        tn = splat(ir.Constant(ir.DoubleType(), 0.0))
-        tf = splat(tlim_v)
-        axes = ((clx_v, chx_v, ix_v, sx_v), (cly_v, chy_v, iy_v, sy_v), (clz_v, chz_v, iz_v, sz_v))
-        for k, (cl, ch, inv, s) in enumerate(axes):
-            t_lo = builder.fmul(builder.fsub(block(k), splat(cl)), splat(inv))
-            t_hi = builder.fmul(builder.fsub(block(3 + k), splat(ch)), splat(inv))
-            near = builder.select(s, t_lo, t_hi)
-            far = builder.select(s, t_hi, t_lo)
-            tn = builder.select(builder.fcmp_ordered(">", near, tn), near, tn)
-            tf = builder.select(builder.fcmp_ordered("<", far, tf), far, tf)
-        hit = builder.fcmp_ordered("<=", tn, tf)
+        tn, hit = _slab64_ir(builder, lanes, ray[0:3], ray[3:6], ray[6:9], ray[9:12], tlim_v)
         lanes.store(context, signature.args[-1], out_v, 0, tn)
-        return builder.zext(builder.bitcast(hit, ir.IntType(WIDTH)), ir.IntType(64))
+        return _mask_ir(builder, hit)
+
+    return sig, codegen
+
+
+@intrinsic
+def _box_push(typingctx, recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim, stack, sp):
+    """``_box_lanes`` for the traversal: the hit children go onto ``stack`` as ``_push_ir`` says, with
+    t_near rounded to float32 for the key (rounding is monotonic, so the pruning test ``key t <=
+    t_lim32`` still keeps every child with ``t_near <= t_lim``). Returns (nearest key, number of hits)."""
+    ret = types.UniTuple(types.int64, 2)
+    sig = ret(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim, stack, sp)
+
+    def codegen(context, builder, signature, args):
+        recf_v, ref_v, *ray, tlim_v, stack_v, sp_v = args
+        lanes = _Lanes(context, builder, signature.args[0], recf_v, ref_v, REC_WORDS, WIDTH)
+        tn, hit = _slab64_ir(builder, lanes, ray[0:3], ray[3:6], ray[6:9], ray[9:12], tlim_v)
+        tn32 = builder.fptrunc(tn, ir.VectorType(ir.FloatType(), WIDTH))
+        nearest, k = _push_ir(context, builder, lanes, tn32, hit, signature.args[-2], stack_v, sp_v)
+        return context.make_tuple(builder, ret, [nearest, k])
 
     return sig, codegen
 
@@ -814,37 +915,40 @@ def _box_lanes32(typingctx, recf, ref, onx, ony, onz, ofx, ofy, ofz, nx, ny, nz,
     sig = types.int64(recf, ref, onx, ony, onz, ofx, ofy, ofz, nx, ny, nz, fx, fy, fz, jx, jy, jz, t_lim32, out)
 
     def codegen(context, builder, signature, args):
-        (recf_v, ref_v, onx_v, ony_v, onz_v, ofx_v, ofy_v, ofz_v, nx_v, ny_v, nz_v, fx_v, fy_v, fz_v,
-         jx_v, jy_v, jz_v, tlim_v, out_v) = args
-        f_vec = ir.VectorType(ir.FloatType(), WIDTH)
-        d_vec = ir.VectorType(ir.DoubleType(), WIDTH)
-        fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(f_vec, [f_vec] * 3),
-                                             f"llvm.fma.v{WIDTH}f32")
+        recf_v, ref_v, *ray, tlim_v, out_v = args
         lanes = _Lanes(context, builder, signature.args[0], recf_v, ref_v, REC_WORDS, WIDTH)
+        tn, hit = _slab32_ir(builder, lanes, ray[0:3], ray[3:6], ray[6:9], ray[9:12], ray[12:15], tlim_v)
+        lanes.store(context, signature.args[-1], out_v, 0, builder.fpext(tn, ir.VectorType(ir.DoubleType(), WIDTH)))
+        return _mask_ir(builder, hit)
 
-        def splat(x):
-            return lanes.splat(x, f_vec)
+    return sig, codegen
 
-        def block(off):
-            return lanes.load(off, f_vec)
 
-        def vmax(a, b):
-            return builder.select(builder.fcmp_ordered(">", a, b), a, b)
+@intrinsic
+def _box_push32(typingctx, recf, ref, onx, ony, onz, ofx, ofy, ofz, nx, ny, nz, fx, fy, fz, jx, jy, jz,
+                t_lim32, stack, sp):
+    """``_box_lanes32`` for the traversal: the hit children go onto ``stack`` as ``_push_ir`` says.
+    Returns (nearest key, number of hits)."""
+    ret = types.UniTuple(types.int64, 2)
+    sig = ret(recf, ref, onx, ony, onz, ofx, ofy, ofz, nx, ny, nz, fx, fy, fz, jx, jy, jz, t_lim32, stack, sp)
 
-        def vmin(a, b):
-            return builder.select(builder.fcmp_ordered("<", a, b), a, b)
+    def codegen(context, builder, signature, args):
+        recf_v, ref_v, *ray, tlim_v, stack_v, sp_v = args
+        lanes = _Lanes(context, builder, signature.args[0], recf_v, ref_v, REC_WORDS, WIDTH)
+        tn, hit = _slab32_ir(builder, lanes, ray[0:3], ray[3:6], ray[6:9], ray[9:12], ray[12:15], tlim_v)
+        nearest, k = _push_ir(context, builder, lanes, tn, hit, signature.args[-2], stack_v, sp_v)
+        return context.make_tuple(builder, ret, [nearest, k])
 
-        near, far = [], []
-        for on, of, n, f, j in ((onx_v, ofx_v, nx_v, fx_v, jx_v), (ony_v, ofy_v, ny_v, fy_v, jy_v),
-                                (onz_v, ofz_v, nz_v, fz_v, jz_v)):
-            vj = splat(j)
-            near.append(builder.call(fma, [block(on), vj, splat(n)]))
-            far.append(builder.call(fma, [block(of), vj, splat(f)]))
-        tn = vmax(vmax(near[0], near[1]), vmax(near[2], splat(ir.Constant(ir.FloatType(), 0.0))))
-        tf = vmin(vmin(far[0], far[1]), vmin(far[2], splat(tlim_v)))
-        hit = builder.fcmp_ordered("<=", tn, tf)
-        lanes.store(context, signature.args[-1], out_v, 0, builder.fpext(tn, d_vec))
-        return builder.zext(builder.bitcast(hit, ir.IntType(WIDTH)), ir.IntType(64))
+    return sig, codegen
+
+
+@intrinsic
+def _f32_bits(typingctx, x):
+    """The bits of a float32 as a (non-negative) int64: for x >= +0 they order as the values."""
+    sig = types.int64(x)
+
+    def codegen(context, builder, signature, args):
+        return builder.zext(builder.bitcast(args[0], ir.IntType(32)), ir.IntType(64))
 
     return sig, codegen
 
@@ -1031,30 +1135,127 @@ def _counting_sort(keys, n_keys):
     return order, n_cast
 
 
-@njit(cache=True, parallel=True)
-def _cast(recf, reci, tri, face, centre, half_diag, stack_size,
+_REF_MASK = MAX_REF - 1
+
+
+@njit(cache=True, inline="always")
+def _trace(use32, recf, tri, face, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back, p32, p64):
+    """Closest hit of one ray: (face id, t, u, v), (-1, inf, 0, 0) on a miss. ``use32`` (a constant
+    where it is inlined) picks the float32 box test with its set-up ``p32`` = (near offsets, far
+    offsets, N, F, J) or the float64 one with ``p64`` = (cl, ch, inv, sign flags).
+
+    The stack holds child keys (``_push_ir``); the current child is a key too. A record's nearest hit
+    child is entered at once, the others wait on the stack in order; a popped key is skipped when its
+    entry distance exceeds the current hit (``key t > t_lim32``, all in float32 bits)."""
+    best_t = INF
+    best_f = -1
+    best_u = 0.0
+    best_v = 0.0
+    t_lim = INF
+    t_lim32 = np.float32(INF)
+    lim_bits = _f32_bits(t_lim32)
+    cur = 0
+    sp = 0
+    while True:
+        count = cur & _COUNT_MASK
+        ref = (cur >> _COUNT_BITS) & _REF_MASK
+        if count == 0:
+            if use32:
+                nearest, k = _box_push32(recf, ref, p32[0], p32[1], p32[2], p32[3], p32[4], p32[5], p32[6],
+                                         p32[7], p32[8], p32[9], p32[10], p32[11], p32[12], p32[13], p32[14],
+                                         t_lim32, stack, sp)
+            else:
+                nearest, k = _box_push(recf, ref, p64[0], p64[1], p64[2], p64[3], p64[4], p64[5], p64[6],
+                                       p64[7], p64[8], p64[9], p64[10], p64[11], t_lim, stack, sp)
+            if k != 0:
+                sp += k - 1
+                cur = nearest
+                continue
+        else:
+            lanes = _leaf_lanes(tri, ref, ox, oy, oz, dx, dy, dz, cull_back, tuv)
+            ok = lanes & ((1 << LEAF_WIDTH) - 1)
+            while ok != 0:
+                q = _LOWEST_BIT[ok]
+                ok &= ok - 1
+                t, u, v = _leaf_hit(tri, ref, q, lanes, tuv, ox, oy, oz, dx, dy, dz, cull_back)
+                if t < best_t or (t == best_t and t < INF and face[ref, q] < best_f):
+                    best_t = t
+                    best_f = face[ref, q]
+                    best_u = u
+                    best_v = v
+                    t_lim = best_t * (1.0 + PRUNE_REL)
+                    t_lim32 = np.nextafter(np.float32(t_lim), np.float32(INF))
+                    lim_bits = _f32_bits(t_lim32)
+        found = False
+        while sp > 0:
+            sp -= 1
+            if (stack[sp] >> 32) <= lim_bits:
+                cur = stack[sp]
+                found = True
+                break
+        if not found:
+            return best_f, best_t, best_u, best_v
+
+
+# error_model="numpy": 1 / +-0 is +-inf (as ``_inv``), so the set-up loop has no branch and vectorises.
+@njit(cache=True, parallel=True, error_model="numpy")
+def _cast(recf, tri, face, centre, half_diag, stack_size,
           origins, dirs, order, cull_back, out_f, out_t, out_u, out_v):
     """Closest hits of the rays ``order[i]``, in chunks of RAY_CHUNK (scheduled dynamically). Each chunk
-    copies its rays first and writes its hits last, in tight loops, so that the scattered accesses of a
-    sorted order overlap."""
+    copies its rays first, sets up their float32 box tests in one vector loop, casts them and writes
+    its hits last, so that the scattered accesses of a sorted order overlap."""
     n = order.shape[0]
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
+    c0 = centre[0]
+    c1 = centre[1]
+    c2 = centre[2]
     for ch in prange(n_chunks):
-        st_ref = np.empty(stack_size, np.int64)
-        st_cnt = np.empty(stack_size, np.int64)
-        st_t = np.empty(stack_size)
-        lane_tn = np.empty(WIDTH)
+        stack = np.empty(stack_size + WIDTH, np.int64)
         tuv = np.empty(3 * LEAF_WIDTH)
         i0 = ch * RAY_CHUNK
         m = min(n, i0 + RAY_CHUNK) - i0
         rays = np.empty((m, 6))
-        hit_f = np.full(m, -1, np.int32)
-        hit_tuv = np.empty((m, 3))
         for i in range(m):
             r = order[i0 + i]
             for j in range(3):
                 rays[i, j] = origins[r, j]
                 rays[i, 3 + j] = dirs[r, j]
+        # float32 box test set-up (module doc): J, and N and F, -(origin shifted by -+pad32) * J for
+        # the near and far planes; the near plane is lo where J >= 0
+        par = np.empty((9, m), np.float32)
+        octant = np.empty(m, np.int64)
+        tame = np.empty(m, np.bool_)
+        for i in range(m):
+            ex = rays[i, 0] - c0
+            ey = rays[i, 1] - c1
+            ez = rays[i, 2] - c2
+            dx = rays[i, 3]
+            dy = rays[i, 4]
+            dz = rays[i, 5]
+            d_ray = math.sqrt(ex * ex + ey * ey + ez * ez) + half_diag
+            tame[i] = (d_ray >= TAME_MIN) & (d_ray <= TAME_MAX) & (abs(dx * dx + dy * dy + dz * dz - 1.0) <= UNIT_TOL)
+            ix = 1.0 / dx
+            iy = 1.0 / dy
+            iz = 1.0 / dz
+            jx = np.float32(min(max(ix, -INV_MAX), INV_MAX))
+            jy = np.float32(min(max(iy, -INV_MAX), INV_MAX))
+            jz = np.float32(min(max(iz, -INV_MAX), INV_MAX))
+            pad32 = BOX_PAD_REL32 * d_ray
+            px = pad32 if ix >= 0.0 else -pad32
+            py = pad32 if iy >= 0.0 else -pad32
+            pz = pad32 if iz >= 0.0 else -pad32
+            par[0, i] = np.float32(-(ex + px) * np.float64(jx))
+            par[1, i] = np.float32(-(ey + py) * np.float64(jy))
+            par[2, i] = np.float32(-(ez + pz) * np.float64(jz))
+            par[3, i] = np.float32(-(ex - px) * np.float64(jx))
+            par[4, i] = np.float32(-(ey - py) * np.float64(jy))
+            par[5, i] = np.float32(-(ez - pz) * np.float64(jz))
+            par[6, i] = jx
+            par[7, i] = jy
+            par[8, i] = jz
+            octant[i] = (0 if ix >= 0.0 else 1) | (0 if iy >= 0.0 else 2) | (0 if iz >= 0.0 else 4)
+        hit_f = np.full(m, -1, np.int32)
+        hit_tuv = np.empty((m, 3))
         for i in range(m):
             ox = rays[i, 0]
             oy = rays[i, 1]
@@ -1062,114 +1263,37 @@ def _cast(recf, reci, tri, face, centre, half_diag, stack_size,
             dx = rays[i, 3]
             dy = rays[i, 4]
             dz = rays[i, 5]
-            ix = _inv(dx)
-            iy = _inv(dy)
-            iz = _inv(dz)
-            # Box tests relative to the scene centre (as the records). |e| <= D_ray, so e +- pad is
-            # rounded by at most eps D_ray, a thousandth of the pad.
-            ex = ox - centre[0]
-            ey = oy - centre[1]
-            ez = oz - centre[2]
-            d_ray = math.sqrt(ex * ex + ey * ey + ez * ez) + half_diag
-            tame = TAME_MIN <= d_ray <= TAME_MAX and abs(dx * dx + dy * dy + dz * dz - 1.0) <= UNIT_TOL
-            sx = ix >= 0.0
-            sy = iy >= 0.0
-            sz = iz >= 0.0
-            # float64 test: the padded box is [lo - pad, hi + pad], its planes crossed at
-            # (lo - (e + pad)) / d and (hi - (e - pad)) / d; which one is near depends on the sign of 1/d
-            pad = BOX_PAD_REL * d_ray
-            clx = ex + pad
-            cly = ey + pad
-            clz = ez + pad
-            chx = ex - pad
-            chy = ey - pad
-            chz = ez - pad
-            # float32 test: the same with pad32, the near plane chosen by its block offset, t = fma(plane,
-            # J, -(shifted origin) J)
-            pad32 = BOX_PAD_REL32 * d_ray
-            jx = np.float32(min(max(ix, -INV_MAX), INV_MAX))
-            jy = np.float32(min(max(iy, -INV_MAX), INV_MAX))
-            jz = np.float32(min(max(iz, -INV_MAX), INV_MAX))
-            onx, ofx = (0, 3 * WIDTH) if sx else (3 * WIDTH, 0)
-            ony, ofy = (WIDTH, 4 * WIDTH) if sy else (4 * WIDTH, WIDTH)
-            onz, ofz = (2 * WIDTH, 5 * WIDTH) if sz else (5 * WIDTH, 2 * WIDTH)
-            nx = np.float32(-(ex + pad32 if sx else ex - pad32) * np.float64(jx))
-            fx = np.float32(-(ex - pad32 if sx else ex + pad32) * np.float64(jx))
-            ny = np.float32(-(ey + pad32 if sy else ey - pad32) * np.float64(jy))
-            fy = np.float32(-(ey - pad32 if sy else ey + pad32) * np.float64(jy))
-            nz = np.float32(-(ez + pad32 if sz else ez - pad32) * np.float64(jz))
-            fz = np.float32(-(ez - pad32 if sz else ez + pad32) * np.float64(jz))
-            t_lim32 = np.float32(INF)
-            best_t = INF
-            best_f = -1
-            best_u = 0.0
-            best_v = 0.0
-            t_lim = INF
-            ref = 0
-            cnt = 0
-            sp = 0
-            while True:
-                if cnt == 0:
-                    if tame:
-                        mask = _box_lanes32(recf, ref, onx, ony, onz, ofx, ofy, ofz, nx, ny, nz, fx, fy, fz,
-                                            jx, jy, jz, t_lim32, lane_tn)
-                    else:
-                        mask = _box_lanes(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz,
-                                          t_lim, lane_tn)
-                    if mask != 0:
-                        if mask & (mask - 1) == 0:  # one child hit: go there, the stack untouched
-                            q = _LOWEST_BIT[mask]
-                            cnt = reci[ref, _CNT + q]
-                            ref = reci[ref, _REF + q]
-                            continue
-                        # several: onto the stack by insertion, farthest deepest, nearest on top
-                        top = sp
-                        while mask != 0:
-                            q = _LOWEST_BIT[mask]
-                            mask &= mask - 1
-                            t = lane_tn[q]
-                            j = top
-                            while j > sp and st_t[j - 1] < t:
-                                st_ref[j] = st_ref[j - 1]
-                                st_cnt[j] = st_cnt[j - 1]
-                                st_t[j] = st_t[j - 1]
-                                j -= 1
-                            st_ref[j] = reci[ref, _REF + q]
-                            st_cnt[j] = reci[ref, _CNT + q]
-                            st_t[j] = t
-                            top += 1
-                        sp = top - 1
-                        ref = st_ref[sp]
-                        cnt = st_cnt[sp]
-                        continue
-                else:
-                    lanes = _leaf_lanes(tri, ref, ox, oy, oz, dx, dy, dz, cull_back, tuv)
-                    ok = lanes & ((1 << LEAF_WIDTH) - 1)
-                    while ok != 0:
-                        q = _LOWEST_BIT[ok]
-                        ok &= ok - 1
-                        t, u, v = _leaf_hit(tri, ref, q, lanes, tuv, ox, oy, oz, dx, dy, dz, cull_back)
-                        if t < best_t or (t == best_t and t < INF and face[ref, q] < best_f):
-                            best_t = t
-                            best_f = face[ref, q]
-                            best_u = u
-                            best_v = v
-                            t_lim = best_t * (1.0 + PRUNE_REL)
-                            t_lim32 = np.nextafter(np.float32(t_lim), np.float32(INF))
-                found = False
-                while sp > 0:
-                    sp -= 1
-                    if st_t[sp] <= t_lim:
-                        ref = st_ref[sp]
-                        cnt = st_cnt[sp]
-                        found = True
-                        break
-                if not found:
-                    break
-            hit_f[i] = best_f
-            hit_tuv[i, 0] = best_t
-            hit_tuv[i, 1] = best_u
-            hit_tuv[i, 2] = best_v
+            if tame[i]:
+                o = octant[i]
+                onx = 3 * WIDTH * (o & 1)
+                ony = WIDTH + 3 * WIDTH * ((o >> 1) & 1)
+                onz = 2 * WIDTH + 3 * WIDTH * (o >> 2)
+                p32 = (onx, ony, onz, 3 * WIDTH - onx, 5 * WIDTH - ony, 7 * WIDTH - onz,
+                       par[0, i], par[1, i], par[2, i], par[3, i], par[4, i], par[5, i],
+                       par[6, i], par[7, i], par[8, i])
+                f, t, u, v = _trace(True, recf, tri, face, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back,
+                                    p32, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False, False))
+            else:
+                # float64 test: the padded box is [lo - pad, hi + pad], its planes crossed at
+                # (lo - (e + pad)) / d and (hi - (e - pad)) / d; which one is near depends on the sign
+                # of 1/d. |e| <= D_ray, so e +- pad is rounded by at most eps D_ray, far below the pad.
+                ex = ox - c0
+                ey = oy - c1
+                ez = oz - c2
+                pad = BOX_PAD_REL * (math.sqrt(ex * ex + ey * ey + ez * ez) + half_diag)
+                ix = 1.0 / dx
+                iy = 1.0 / dy
+                iz = 1.0 / dz
+                p64 = (ex + pad, ey + pad, ez + pad, ex - pad, ey - pad, ez - pad, ix, iy, iz,
+                       ix >= 0.0, iy >= 0.0, iz >= 0.0)
+                f, t, u, v = _trace(False, recf, tri, face, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back,
+                                    (0, 0, 0, 0, 0, 0, np.float32(0.0), np.float32(0.0), np.float32(0.0),
+                                     np.float32(0.0), np.float32(0.0), np.float32(0.0), np.float32(0.0),
+                                     np.float32(0.0), np.float32(0.0)), p64)
+            hit_f[i] = f
+            hit_tuv[i, 0] = t
+            hit_tuv[i, 1] = u
+            hit_tuv[i, 2] = v
         for i in range(m):
             if hit_f[i] >= 0:
                 r = order[i0 + i]
@@ -1293,13 +1417,14 @@ class BVH:
             pb = np.ascontiguousarray(pb[finite])
         pid = ids
         m = len(pid)
+        if m >= MAX_REF:
+            raise ValueError(f"at most {MAX_REF - 1} faces fit the traversal records, got {m}")
         self.n_prims = m
         if m == 0:
             self.records, self.record_refs = _aligned_records(1)
             self.records[0, :3 * WIDTH] = np.inf
             self.records[0, 3 * WIDTH:6 * WIDTH] = -np.inf
-            self.record_refs[0, _REF:_CNT] = -1
-            self.record_refs[0, _CNT:] = 0
+            self.record_refs[0, _CHILD:] = 0
             self.leaf_tri = np.zeros((0, 9 * LEAF_WIDTH))
             self.leaf_face = np.zeros((0, LEAF_WIDTH), np.int32)
             self.depth = 0
@@ -1324,8 +1449,9 @@ class BVH:
         del nbox, nfirst, ncount
         first = _number_leaves(self.record_refs, n_rec)
         count = np.zeros(len(first), np.int64)
-        leaf = self.record_refs[:, _CNT:_CNT + WIDTH] > 0
-        count[self.record_refs[:, _REF:_REF + WIDTH][leaf]] = self.record_refs[:, _CNT:_CNT + WIDTH][leaf]
+        child = self.record_refs[:, _CHILD:_CHILD + WIDTH]
+        leaf = (child & _COUNT_MASK) > 0
+        count[child[leaf] >> _COUNT_BITS] = child[leaf] & _COUNT_MASK
         t3 = time.perf_counter()
         self.leaf_tri, self.leaf_face = _gather_leaves(vertices, faces, pid, first, count)
         t4 = time.perf_counter()
@@ -1449,8 +1575,8 @@ class BVH:
         out_t = np.full(n, np.inf)
         out_u = np.zeros(n)
         out_v = np.zeros(n)
-        args = (self.records, self.record_refs, self.leaf_tri, self.leaf_face, self.centre, self.half_diag,
-                (WIDTH - 1) * (self.depth + 1) + 2)
+        args = (self.records, self.leaf_tri, self.leaf_face, self.centre, self.half_diag,
+                (WIDTH - 1) * (self.depth + 2) + 2)
         if n < SORT_MIN_RAYS:
             order = np.flatnonzero(ok)
         else:
