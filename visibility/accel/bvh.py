@@ -1070,68 +1070,78 @@ def _spread3(x):
 
 @njit(cache=True, inline="always")
 def _cell(x, lo, scale):
-    c = int((x - lo) * scale)
-    return min(max(c, 0), (1 << SORT_BITS) - 1)
+    # clamped as a float, so the conversion never sees a value out of range
+    return int(min(max((x - lo) * scale, 0.0), (1 << SORT_BITS) - 1.0))
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _ray_keys(origins, dirs, ok, centre, half):
     """Sort key per ray: Morton code of the cells of its entry point and of the midpoint of its chord
     through the scene box (centred, half extents ``half``). Rays that miss the box get the key
     ``2**(6 SORT_BITS)``, rays that are not ok one more. Only the order of the work depends on the key
-    (every ok ray is cast), so its box test need not be conservative."""
+    (every ok ray is cast), so its box test need not be conservative: a NaN slab (origin on a box
+    plane, direction component 0) may move a ray to another cell. Branch-free, so it vectorises."""
     n = origins.shape[0]
     miss = 1 << (6 * SORT_BITS)
-    keys = np.empty(n, np.int64)
+    keys = np.empty(n, np.int32)
     scale = np.empty(3)
     for j in range(3):
         scale[j] = (1 << SORT_BITS) / (2.0 * half[j]) if half[j] > 0.0 else 0.0
     for r in prange(n):
-        if not ok[r]:
-            keys[r] = miss + 1
-            continue
-        keys[r] = miss
         t0 = 0.0
         t1 = INF
         for j in range(3):
             e = origins[r, j] - centre[j]
-            d = dirs[r, j]
-            if d != 0.0:
-                inv = 1.0 / d
-                ta = (-half[j] - e) * inv
-                tb = (half[j] - e) * inv
-                t0 = max(t0, min(ta, tb))
-                t1 = min(t1, max(ta, tb))
-            elif abs(e) > half[j]:
-                t1 = -1.0
-        if not (t0 <= t1 and t1 < INF):
-            continue
-        tm = 0.5 * (t0 + t1)
+            inv = 1.0 / dirs[r, j]
+            ta = (-half[j] - e) * inv
+            tb = (half[j] - e) * inv
+            t0 = max(t0, min(ta, tb))
+            t1 = min(t1, max(ta, tb))
+        inside = ok[r] & (t0 <= t1) & (t1 < INF)
+        t_in = t0 if inside else 0.0
+        t_mid = 0.5 * (t0 + t1) if inside else 0.0
         k = 0
         for j in range(3):
-            e = origins[r, j] - centre[j]
-            c_in = _cell(e + t0 * dirs[r, j], -half[j], scale[j])
-            c_mid = _cell(e + tm * dirs[r, j], -half[j], scale[j])
+            e = origins[r, j] - centre[j] if inside else 0.0
+            d = dirs[r, j] if inside else 0.0
+            c_in = _cell(e + t_in * d, -half[j], scale[j])
+            c_mid = _cell(e + t_mid * d, -half[j], scale[j])
             k |= (_spread3(c_mid) << j) | (_spread3(c_in) << (3 + j))
-        keys[r] = k
+        keys[r] = k if inside else (miss if ok[r] else miss + 1)
     return keys
 
 
-@njit(cache=True)
+#: Parts of the parallel counting sort (each counts and places its own contiguous share of the rays).
+SORT_PARTS = 8
+
+
+@njit(cache=True, parallel=True)
 def _counting_sort(keys, n_keys):
     """Stable order of ``keys`` (each in ``0 .. n_keys - 1``); returns (order, number of keys below
-    ``n_keys - 1``: the rays to cast, without the ones of the last key)."""
-    start = np.zeros(n_keys + 1, np.int64)
-    for k in keys:
-        start[k + 1] += 1
+    ``n_keys - 1``: the rays to cast, without the ones of the last key). SORT_PARTS parts count their
+    share in parallel; part p's rays of key k go after those of all smaller keys and of parts < p."""
+    n = keys.shape[0]
+    parts = SORT_PARTS
+    size = (n + parts - 1) // parts
+    start = np.zeros((parts, n_keys), np.int64)
+    for p in prange(parts):
+        for r in range(p * size, min(n, (p + 1) * size)):
+            start[p, keys[r]] += 1
+    total = 0
+    n_cast = 0
     for k in range(n_keys):
-        start[k + 1] += start[k]
-    n_cast = start[n_keys - 1]
-    order = np.empty(keys.shape[0], np.int64)
-    for r in range(keys.shape[0]):
-        k = keys[r]
-        order[start[k]] = r
-        start[k] += 1
+        if k == n_keys - 1:
+            n_cast = total
+        for p in range(parts):
+            c = start[p, k]
+            start[p, k] = total
+            total += c
+    order = np.empty(n, np.int64)
+    for p in prange(parts):
+        for r in range(p * size, min(n, (p + 1) * size)):
+            k = keys[r]
+            order[start[p, k]] = r
+            start[p, k] += 1
     return order, n_cast
 
 
