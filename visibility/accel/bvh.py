@@ -1053,10 +1053,21 @@ def _inv(d):
 
 #: Rays are cast in the order of a coarse spatial key (below) when there are at least this many.
 SORT_MIN_RAYS = 4096
-#: Bits per coordinate of the sort key: 2 bits of the entry point and 2 of the midpoint of the ray's
-#: chord through the scene box, interleaved (12 bits). 3 bits cast as fast on the bunny (156 against
-#: 158 ms) but the counting sort over 2**18 keys took 8.5 ms against 4.5.
+#: Rays sorted and cast at once: bounds the temporary arrays (~110 bytes a ray). Smaller batches cast
+#: less coherently (on the bunny's 10^6 random rays 2**18 were ~8 % slower, 2**16 ~20 %).
+RAY_BATCH = 1 << 20
+#: Bits per coordinate of the sort key: the cells of the ray's entry point into the scene box and of the
+#: midpoint of its chord, 2 bits per axis each, interleaved (12 bits). On the bunny's 10^6 random rays
+#: (sorted in advance, so only the order differed) the traversal took 105 ms in this order, 110 in that
+#: of the point closest to the centre and the direction (no slab test), 109 with 3 bits each of those,
+#: 150 unsorted.
 SORT_BITS = 2
+#: Keys: 0 .. 2**(6 SORT_BITS) - 1 for rays through the scene box, _MISS for the other rays to cast
+#: (after them), _NOT_CAST for the rays not to cast (sorted last, dropped).
+_MISS = 1 << (6 * SORT_BITS)
+_NOT_CAST = _MISS + 1
+#: Parts of the parallel counting sort (each counts and places its own contiguous share of the rays).
+SORT_PARTS = 8
 
 
 @njit(cache=True, inline="always")
@@ -1068,81 +1079,150 @@ def _spread3(x):
     return y
 
 
-@njit(cache=True, inline="always")
-def _cell(x, lo, scale):
-    # clamped as a float, so the conversion never sees a value out of range
-    return int(min(max((x - lo) * scale, 0.0), (1 << SORT_BITS) - 1.0))
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def _ray_keys(origins, dirs, ok, centre, half):
-    """Sort key per ray: Morton code of the cells of its entry point and of the midpoint of its chord
-    through the scene box (centred, half extents ``half``). Rays that miss the box get the key
-    ``2**(6 SORT_BITS)``, rays that are not ok one more. Only the order of the work depends on the key
-    (every ok ray is cast), so its box test need not be conservative: a NaN slab (origin on a box
-    plane, direction component 0) may move a ray to another cell. Branch-free, so it vectorises."""
-    n = origins.shape[0]
-    miss = 1 << (6 * SORT_BITS)
-    keys = np.empty(n, np.int32)
+@njit(cache=True, error_model="numpy")
+def _ray_keys(origins, dirs, ok, centre, half, keys):
+    """Sort keys of the rays (flat (3 N,) views of their origins and directions; ``keys`` (N,) out):
+    the Morton code of the cells of the ray's entry point into the scene box (centred, half extents
+    ``half``) and of the midpoint of its chord through it; ``_MISS`` for rays that miss the box,
+    ``_NOT_CAST`` for rays not ok. Only the order of the work depends on it (every ok ray is cast), so its box test
+    need not be conservative: a NaN slab (origin on a box plane, direction component 0) may move a ray
+    to another cell. Branch-free, a loop from 0 with flat indices, so that LLVM vectorises it (a loop
+    over a sub-range, or 2D indexing, ran 2.5x slower)."""
     scale = np.empty(3)
     for j in range(3):
         scale[j] = (1 << SORT_BITS) / (2.0 * half[j]) if half[j] > 0.0 else 0.0
-    for r in prange(n):
+    top = (1 << SORT_BITS) - 1.0
+    for r in range(ok.shape[0]):
         t0 = 0.0
         t1 = INF
         for j in range(3):
-            e = origins[r, j] - centre[j]
-            inv = 1.0 / dirs[r, j]
+            e = origins[3 * r + j] - centre[j]
+            inv = 1.0 / dirs[3 * r + j]
             ta = (-half[j] - e) * inv
             tb = (half[j] - e) * inv
             t0 = max(t0, min(ta, tb))
             t1 = min(t1, max(ta, tb))
-        inside = ok[r] & (t0 <= t1) & (t1 < INF)
+        inside = (t0 <= t1) & (t1 < INF)
         t_in = t0 if inside else 0.0
         t_mid = 0.5 * (t0 + t1) if inside else 0.0
         k = 0
         for j in range(3):
-            e = origins[r, j] - centre[j] if inside else 0.0
-            d = dirs[r, j] if inside else 0.0
-            c_in = _cell(e + t_in * d, -half[j], scale[j])
-            c_mid = _cell(e + t_mid * d, -half[j], scale[j])
-            k |= (_spread3(c_mid) << j) | (_spread3(c_in) << (3 + j))
-        keys[r] = k if inside else (miss if ok[r] else miss + 1)
-    return keys
+            e = origins[3 * r + j] - centre[j]
+            d = dirs[3 * r + j]
+            for t, shift in ((t_in, 3 + j), (t_mid, j)):
+                # clamped as a float (NaN to cell 0), so the conversion never sees a value out of range
+                c = (e + t * d + half[j]) * scale[j]
+                c = c if c > 0.0 else 0.0
+                k |= _spread3(np.int32(c if c < top else top)) << shift
+        keys[r] = (k if inside else _MISS) if ok[r] else _NOT_CAST
 
 
-#: Parts of the parallel counting sort (each counts and places its own contiguous share of the rays).
-SORT_PARTS = 8
+@intrinsic
+def _store_ray_nt(typingctx, rays, row, ox, oy, oz, dx, dy, dz):
+    """``rays[row] = (ox, oy, oz, dx, dy, dz, 0, 0)`` as one 64-byte non-temporal store: a whole cache
+    line written to a random row without first reading it (``rays``: (M, 8) float64 from
+    ``_aligned_rows``). Needs ``_sfence`` before other threads read the rows."""
+    sig = types.void(rays, row, ox, oy, oz, dx, dy, dz)
+
+    def codegen(context, builder, signature, args):
+        rays_v, row_v, *xs = args
+        vt = ir.VectorType(ir.DoubleType(), 8)
+        vec = ir.Constant(vt, [0.0] * 8)
+        for q, x in enumerate(xs):
+            vec = builder.insert_element(vec, x, ir.Constant(ir.IntType(32), q))
+        data = context.make_array(signature.args[0])(context, builder, rays_v).data
+        ptr = builder.bitcast(builder.gep(data, [builder.mul(row_v, ir.Constant(ir.IntType(64), 8))]),
+                              vt.as_pointer())
+        store = builder.store(vec, ptr, align=64)
+        store.set_metadata("nontemporal", builder.module.add_metadata([ir.Constant(ir.IntType(32), 1)]))
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _sfence(typingctx):
+    """Order this thread's non-temporal stores before its later stores (x86 SFENCE)."""
+    sig = types.void()
+
+    def codegen(context, builder, signature, args):
+        builder.call(cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), []),
+                                                    "llvm.x86.sse.sfence"), [])
+        return context.get_dummy_value()
+
+    return sig, codegen
 
 
 @njit(cache=True, parallel=True)
-def _counting_sort(keys, n_keys):
-    """Stable order of ``keys`` (each in ``0 .. n_keys - 1``); returns (order, number of keys below
-    ``n_keys - 1``: the rays to cast, without the ones of the last key). SORT_PARTS parts count their
-    share in parallel; part p's rays of key k go after those of all smaller keys and of parts < p."""
-    n = keys.shape[0]
+def _sort_rays(origins, dirs, ok, centre, half, by_key, rays):
+    """The rays to cast (``ok``) into ``rays`` (M, 8) float64 (origin, direction, 2 unused; M the
+    number ok), in a coherent order: that of ``_ray_keys`` when ``by_key``, else as given. Returns pos
+    (N,) int32, the row of ray r (M for a ray not cast).
+
+    A stable counting sort in SORT_PARTS parts: each part keys and counts its contiguous share of the
+    rays in parallel; part p's rays of key k go after those of all smaller keys and of parts < p. The
+    rays are read in input order and written to their sorted rows, so the traversal reads them
+    sequentially: a gather in sorted order from ``origins`` and ``dirs`` cost the bunny's 10^6 random
+    rays ~40 ms, a third of the cast. Each ray is one non-temporal store of a whole row. (Sorting in
+    two passes, by the high bits into streams and then within each bucket, was slower.)"""
+    n = ok.shape[0]
     parts = SORT_PARTS
     size = (n + parts - 1) // parts
-    start = np.zeros((parts, n_keys), np.int64)
+    flat_o = origins.reshape(-1)
+    flat_d = dirs.reshape(-1)
+    keys = np.empty(n, np.int32)
+    start = np.zeros((parts, _NOT_CAST + 1), np.int64)
     for p in prange(parts):
-        for r in range(p * size, min(n, (p + 1) * size)):
+        a = min(n, p * size)
+        b = min(n, a + size)
+        if by_key:
+            _ray_keys(flat_o[3 * a:3 * b], flat_d[3 * a:3 * b], ok[a:b], centre, half, keys[a:b])
+        else:
+            for r in range(a, b):
+                keys[r] = 0 if ok[r] else _NOT_CAST
+        for r in range(a, b):
             start[p, keys[r]] += 1
     total = 0
     n_cast = 0
-    for k in range(n_keys):
-        if k == n_keys - 1:
+    for k in range(_NOT_CAST + 1):
+        if k == _NOT_CAST:
             n_cast = total
         for p in range(parts):
             c = start[p, k]
             start[p, k] = total
             total += c
-    order = np.empty(n, np.int64)
+    pos = np.empty(n, np.int32)
     for p in prange(parts):
-        for r in range(p * size, min(n, (p + 1) * size)):
+        for r in range(min(n, p * size), min(n, (p + 1) * size)):
             k = keys[r]
-            order[start[p, k]] = r
+            if k == _NOT_CAST:
+                pos[r] = n_cast
+                continue
+            row = start[p, k]
             start[p, k] += 1
-    return order, n_cast
+            pos[r] = row
+            _store_ray_nt(rays, row, origins[r, 0], origins[r, 1], origins[r, 2], dirs[r, 0], dirs[r, 1],
+                          dirs[r, 2])
+        _sfence()
+    return pos
+
+
+@njit(cache=True, parallel=True)
+def _unsort_hits(hits, pos, out_f, out_t, out_u, out_v):
+    """Hits from sorted rows back to the input order (rows beyond ``hits``: not cast, a miss)."""
+    m = hits.shape[0]
+    for r in prange(pos.shape[0]):
+        row = pos[r]
+        if row < m and hits[row, 0] >= 0.0:
+            out_f[r] = np.int32(hits[row, 0])
+            out_t[r] = hits[row, 1]
+            out_u[r] = hits[row, 2]
+            out_v[r] = hits[row, 3]
+        else:
+            out_f[r] = -1
+            out_t[r] = INF
+            out_u[r] = 0.0
+            out_v[r] = 0.0
 
 
 _REF_MASK = MAX_REF - 1
@@ -1209,12 +1289,11 @@ def _trace(use32, recf, tri, face, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back
 
 # error_model="numpy": 1 / +-0 is +-inf (as ``_inv``), so the set-up loop has no branch and vectorises.
 @njit(cache=True, parallel=True, error_model="numpy")
-def _cast(recf, tri, face, centre, half_diag, stack_size,
-          origins, dirs, order, cull_back, out_f, out_t, out_u, out_v):
-    """Closest hits of the rays ``order[i]``, in chunks of RAY_CHUNK (scheduled dynamically). Each chunk
-    copies its rays first, sets up their float32 box tests in one vector loop, casts them and writes
-    its hits last, so that the scattered accesses of a sorted order overlap."""
-    n = order.shape[0]
+def _cast(recf, tri, face, centre, half_diag, stack_size, rays, cull_back, hits):
+    """Closest hits of the packed ``rays`` (M, 8: origin, direction) into ``hits`` (M, 4): face id (as a float, -1 on a
+    miss), t, u, v. In chunks of RAY_CHUNK rays, scheduled dynamically; each chunk first sets up the
+    float32 box tests of its rays in one vector loop."""
+    n = rays.shape[0]
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     c0 = centre[0]
     c1 = centre[1]
@@ -1224,24 +1303,18 @@ def _cast(recf, tri, face, centre, half_diag, stack_size,
         tuv = np.empty(3 * LEAF_WIDTH)
         i0 = ch * RAY_CHUNK
         m = min(n, i0 + RAY_CHUNK) - i0
-        rays = np.empty((m, 6))
-        for i in range(m):
-            r = order[i0 + i]
-            for j in range(3):
-                rays[i, j] = origins[r, j]
-                rays[i, 3 + j] = dirs[r, j]
         # float32 box test set-up (module doc): J, and N and F, -(origin shifted by -+pad32) * J for
         # the near and far planes; the near plane is lo where J >= 0
         par = np.empty((9, m), np.float32)
         octant = np.empty(m, np.int64)
         tame = np.empty(m, np.bool_)
         for i in range(m):
-            ex = rays[i, 0] - c0
-            ey = rays[i, 1] - c1
-            ez = rays[i, 2] - c2
-            dx = rays[i, 3]
-            dy = rays[i, 4]
-            dz = rays[i, 5]
+            ex = rays[i0 + i, 0] - c0
+            ey = rays[i0 + i, 1] - c1
+            ez = rays[i0 + i, 2] - c2
+            dx = rays[i0 + i, 3]
+            dy = rays[i0 + i, 4]
+            dz = rays[i0 + i, 5]
             d_ray = math.sqrt(ex * ex + ey * ey + ez * ez) + half_diag
             tame[i] = (d_ray >= TAME_MIN) & (d_ray <= TAME_MAX) & (abs(dx * dx + dy * dy + dz * dz - 1.0) <= UNIT_TOL)
             ix = 1.0 / dx
@@ -1264,15 +1337,13 @@ def _cast(recf, tri, face, centre, half_diag, stack_size,
             par[7, i] = jy
             par[8, i] = jz
             octant[i] = (0 if ix >= 0.0 else 1) | (0 if iy >= 0.0 else 2) | (0 if iz >= 0.0 else 4)
-        hit_f = np.full(m, -1, np.int32)
-        hit_tuv = np.empty((m, 3))
         for i in range(m):
-            ox = rays[i, 0]
-            oy = rays[i, 1]
-            oz = rays[i, 2]
-            dx = rays[i, 3]
-            dy = rays[i, 4]
-            dz = rays[i, 5]
+            ox = rays[i0 + i, 0]
+            oy = rays[i0 + i, 1]
+            oz = rays[i0 + i, 2]
+            dx = rays[i0 + i, 3]
+            dy = rays[i0 + i, 4]
+            dz = rays[i0 + i, 5]
             if tame[i]:
                 o = octant[i]
                 onx = 3 * WIDTH * (o & 1)
@@ -1300,17 +1371,10 @@ def _cast(recf, tri, face, centre, half_diag, stack_size,
                                     (0, 0, 0, 0, 0, 0, np.float32(0.0), np.float32(0.0), np.float32(0.0),
                                      np.float32(0.0), np.float32(0.0), np.float32(0.0), np.float32(0.0),
                                      np.float32(0.0), np.float32(0.0)), p64)
-            hit_f[i] = f
-            hit_tuv[i, 0] = t
-            hit_tuv[i, 1] = u
-            hit_tuv[i, 2] = v
-        for i in range(m):
-            if hit_f[i] >= 0:
-                r = order[i0 + i]
-                out_f[r] = hit_f[i]
-                out_t[r] = hit_tuv[i, 0]
-                out_u[r] = hit_tuv[i, 1]
-                out_v[r] = hit_tuv[i, 2]
+            hits[i0 + i, 0] = f
+            hits[i0 + i, 1] = t
+            hits[i0 + i, 2] = u
+            hits[i0 + i, 3] = v
 
 
 #: Direction lengths outside this range are rescaled by their largest component before the norm:
@@ -1361,13 +1425,18 @@ def unit_rays(origins, directions):
     return unit, ok
 
 
-def _aligned_records(n):
-    """(n, REC_WORDS) float32 and int32 views of one 64-byte aligned buffer."""
-    nbytes = n * REC_WORDS * 4
+def _aligned_rows(n, width, dtype):
+    """(n, width) array of ``dtype`` on a 64-byte aligned buffer."""
+    nbytes = n * width * np.dtype(dtype).itemsize
     raw = np.empty(nbytes + 64, np.uint8)
     off = (-raw.ctypes.data) % 64
-    buf = raw[off:off + nbytes]
-    return buf.view(np.float32).reshape(n, REC_WORDS), buf.view(np.int32).reshape(n, REC_WORDS)
+    return raw[off:off + nbytes].view(dtype).reshape(n, width)
+
+
+def _aligned_records(n):
+    """(n, REC_WORDS) float32 and int32 views of one 64-byte aligned buffer."""
+    recf = _aligned_rows(n, REC_WORDS, np.float32)
+    return recf, recf.view(np.int32)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -1581,19 +1650,30 @@ class BVH:
         if origins.shape != (n, 3) or dirs.shape != (n, 3) or ok.shape != (n,):
             raise ValueError(f"origins, dirs (N, 3) and ok (N,) expected, got {origins.shape}, {dirs.shape}, "
                              f"{ok.shape}")
-        out_f = np.full(n, -1, np.int32)
-        out_t = np.full(n, np.inf)
-        out_u = np.zeros(n)
-        out_v = np.zeros(n)
-        args = (self.records, self.leaf_tri, self.leaf_face, self.centre, self.half_diag,
-                (WIDTH - 1) * (self.depth + 2) + 2)
-        if n < SORT_MIN_RAYS:
-            order = np.flatnonzero(ok)
-        else:
-            # cast in the order of a spatial key (rays that are not ok: last key, not cast)
-            keys = _ray_keys(origins, dirs, ok, self.centre, self.half_extent)
-            order, m = _counting_sort(keys, (1 << (6 * SORT_BITS)) + 2)
-            order = order[:m]
-        with parallel_chunksize(1):  # chunks of RAY_CHUNK rays, handed out dynamically
-            _cast(*args, origins, dirs, order, bool(cull_back), out_f, out_t, out_u, out_v)
-        return out_f, out_t, out_u, out_v
+        out = (np.empty(n, np.int32), np.empty(n), np.empty(n), np.empty(n))
+        for b0 in range(0, n, RAY_BATCH):
+            b1 = min(n, b0 + RAY_BATCH)
+            m = int(np.count_nonzero(ok[b0:b1]))
+            rays, hits = self._scratch_rows(m)
+            pos = _sort_rays(origins[b0:b1], dirs[b0:b1], ok[b0:b1], self.centre, self.half_extent,
+                             b1 - b0 >= SORT_MIN_RAYS, rays)
+            with parallel_chunksize(1):  # chunks of RAY_CHUNK rays, handed out dynamically
+                _cast(self.records, self.leaf_tri, self.leaf_face, self.centre, self.half_diag,
+                      (WIDTH - 1) * (self.depth + 2) + 2, rays, bool(cull_back), hits)
+            _unsort_hits(hits, pos, *(x[b0:b1] for x in out))
+        return out
+
+    def _scratch_rows(self, m):
+        """The packed rays (m, 8) and hits (m, 4) of a batch: views of buffers kept for the next cast
+        (at most RAY_BATCH rows, 96 bytes a row), since fresh ones cost page faults, ~6 ms a cast of 10^6
+        rays. One cast at a time per BVH: the kernels hold the GIL."""
+        rays, hits = getattr(self, "_scratch", (None, None))
+        if rays is None or len(rays) < m:
+            rays, hits = _aligned_rows(m, 8, np.float64), np.empty((m, 4))
+            self._scratch = rays, hits
+        return rays[:m], hits[:m]
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state.pop("_scratch", None)
+        return state
