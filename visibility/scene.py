@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from .accel import tiles
-from .accel.bvh import BVH, unit_rays
+from .accel.bvh import BVH
 from .hits import Hits, RayHits
 from .kernels import methods
 from .mesh import Mesh, load_mesh
@@ -133,14 +133,13 @@ class Scene:
         ----------
         origins : (N, 3) float
         directions : (N, 3) float
-            Any non-zero finite length; normalised here (``visibility.accel.bvh.unit_rays``), so ``t``
-            is a distance.
+            Any non-zero finite length; normalised while the BVH sorts them (as
+            ``visibility.accel.bvh.unit_rays`` does), so ``t`` is a distance.
         """
         cull_back = _cull(backface or self.backface)
         origins = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
         directions = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
         if origins.shape != directions.shape:
             raise ValueError(f"origins {origins.shape} and directions {directions.shape} differ in shape")
-        unit, ok = unit_rays(origins, directions)
-        face_id, t, u, v = self.bvh.cast(origins, unit, ok, cull_back)
+        face_id, t, u, v = self.bvh.cast(origins, directions, cull_back=cull_back, normalise=True)
         return RayHits(face_id, t, u, v)

@@ -1117,6 +1117,50 @@ def _ray_keys(origins, dirs, ok, centre, half, keys):
         keys[r] = (k if inside else _MISS) if ok[r] else _NOT_CAST
 
 
+#: Direction lengths outside this range are rescaled by their largest component before the norm:
+#: squaring them would overflow (beyond ~1e154) or lose bits to subnormals (below ~1e-154).
+_NORM_SAFE = (1e-150, 1e150)
+
+
+@njit(cache=True, inline="always")
+def _unit_dir(ox, oy, oz, dx, dy, dz):
+    """(unit direction, ok) of a ray for ``Scene.cast_rays``: ok when origin and direction are finite
+    and the direction is not zero. A direction whose length is already 1 to within 1e-12 is used as
+    given (renormalising would only add rounding, and ``Camera.pixel_rays`` rays must give the same bits
+    here as in ``Scene.cast``); others are divided by their length, ``sqrt(dx*dx + dy*dy + dz*dz)``,
+    or, for lengths outside ``_NORM_SAFE``, first by their largest component. (0, 0, 0) when not ok."""
+    finite = (np.isfinite(ox) and np.isfinite(oy) and np.isfinite(oz) and np.isfinite(dx)
+              and np.isfinite(dy) and np.isfinite(dz))
+    big = max(abs(dx), max(abs(dy), abs(dz)))
+    if not finite or big == 0.0:
+        return 0.0, 0.0, 0.0, False
+    lo, hi = _NORM_SAFE
+    if big < lo or big > hi:
+        dx /= big
+        dy /= big
+        dz /= big
+    norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if abs(norm - 1.0) > 1e-12:
+        dx /= norm
+        dy /= norm
+        dz /= norm
+    return dx, dy, dz, True
+
+
+@njit(cache=True, parallel=True)
+def unit_rays(origins, directions):
+    """Unit directions and validity of rays as ``_unit_dir`` makes them, in one parallel pass. Returns
+    (unit (N, 3) float64, zero where not ok; ok (N,) bool)."""
+    n = origins.shape[0]
+    unit = np.empty((n, 3))
+    ok = np.empty(n, np.bool_)
+    for i in prange(n):
+        unit[i, 0], unit[i, 1], unit[i, 2], ok[i] = _unit_dir(origins[i, 0], origins[i, 1], origins[i, 2],
+                                                              directions[i, 0], directions[i, 1],
+                                                              directions[i, 2])
+    return unit, ok
+
+
 @intrinsic
 def _store_ray_nt(typingctx, rays, row, ox, oy, oz, dx, dy, dz):
     """``rays[row] = (ox, oy, oz, dx, dy, dz, 0, 0)`` as one 64-byte non-temporal store: a whole cache
@@ -1154,10 +1198,11 @@ def _sfence(typingctx):
 
 
 @njit(cache=True, parallel=True)
-def _sort_rays(origins, dirs, ok, centre, half, by_key, rays):
-    """The rays to cast (``ok``) into ``rays`` (M, 8) float64 (origin, direction, 2 unused; M the
-    number ok), in a coherent order: that of ``_ray_keys`` when ``by_key``, else as given. Returns pos
-    (N,) int32, the row of ray r (M for a ray not cast).
+def _sort_rays(origins, dirs, ok, centre, half, by_key, normalise, rays):
+    """The rays to cast (``ok``; with ``normalise`` also ``_unit_dir``'s ok, and with its direction)
+    into ``rays`` (at least M, 8) float64 (origin, direction, 2 unused; M the number cast), in a
+    coherent order: that of ``_ray_keys`` when ``by_key``, else as given. Returns (pos (N,) int32, the
+    row of ray r, M for a ray not cast; M).
 
     A stable counting sort in SORT_PARTS parts: each part keys and counts its contiguous share of the
     rays in parallel; part p's rays of key k go after those of all smaller keys and of parts < p. The
@@ -1180,6 +1225,11 @@ def _sort_rays(origins, dirs, ok, centre, half, by_key, rays):
         else:
             for r in range(a, b):
                 keys[r] = 0 if ok[r] else _NOT_CAST
+        if normalise:
+            for r in range(a, b):
+                if not _unit_dir(origins[r, 0], origins[r, 1], origins[r, 2], dirs[r, 0], dirs[r, 1],
+                                 dirs[r, 2])[3]:
+                    keys[r] = _NOT_CAST
         for r in range(a, b):
             start[p, keys[r]] += 1
     total = 0
@@ -1201,10 +1251,12 @@ def _sort_rays(origins, dirs, ok, centre, half, by_key, rays):
             row = start[p, k]
             start[p, k] += 1
             pos[r] = row
-            _store_ray_nt(rays, row, origins[r, 0], origins[r, 1], origins[r, 2], dirs[r, 0], dirs[r, 1],
-                          dirs[r, 2])
+            dx, dy, dz = dirs[r, 0], dirs[r, 1], dirs[r, 2]
+            if normalise:
+                dx, dy, dz, _ = _unit_dir(origins[r, 0], origins[r, 1], origins[r, 2], dx, dy, dz)
+            _store_ray_nt(rays, row, origins[r, 0], origins[r, 1], origins[r, 2], dx, dy, dz)
         _sfence()
-    return pos
+    return pos, n_cast
 
 
 @njit(cache=True, parallel=True)
@@ -1375,54 +1427,6 @@ def _cast(recf, tri, face, centre, half_diag, stack_size, rays, cull_back, hits)
             hits[i0 + i, 1] = t
             hits[i0 + i, 2] = u
             hits[i0 + i, 3] = v
-
-
-#: Direction lengths outside this range are rescaled by their largest component before the norm:
-#: squaring them would overflow (beyond ~1e154) or lose bits to subnormals (below ~1e-154).
-_NORM_SAFE = (1e-150, 1e150)
-
-
-@njit(cache=True, parallel=True)
-def unit_rays(origins, directions):
-    """Unit directions and validity for ``Scene.cast_rays``, in one parallel pass.
-
-    A ray is ok when its origin and direction are finite and the direction is not zero. A direction
-    whose length is already 1 to within 1e-12 is used as given (renormalising would only add rounding,
-    and ``Camera.pixel_rays`` rays must give the same bits here as in ``Scene.cast``); others are divided
-    by their length, ``sqrt(dx*dx + dy*dy + dz*dz)``, or, for lengths outside ``_NORM_SAFE``, first by
-    their largest component. Returns (unit (N, 3) float64, zero where not ok; ok (N,) bool).
-    """
-    n = origins.shape[0]
-    unit = np.zeros((n, 3))
-    ok = np.zeros(n, np.bool_)
-    lo, hi = _NORM_SAFE
-    for i in prange(n):
-        finite = True
-        for j in range(3):
-            if not (np.isfinite(origins[i, j]) and np.isfinite(directions[i, j])):
-                finite = False
-        if not finite:
-            continue
-        dx = directions[i, 0]
-        dy = directions[i, 1]
-        dz = directions[i, 2]
-        big = max(abs(dx), max(abs(dy), abs(dz)))
-        if big == 0.0:
-            continue
-        if big < lo or big > hi:
-            dx /= big
-            dy /= big
-            dz /= big
-        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if abs(norm - 1.0) > 1e-12:
-            dx /= norm
-            dy /= norm
-            dz /= norm
-        unit[i, 0] = dx
-        unit[i, 1] = dy
-        unit[i, 2] = dz
-        ok[i] = True
-    return unit, ok
 
 
 def _aligned_rows(n, width, dtype):
@@ -1619,7 +1623,7 @@ class BVH:
         depth = int(max(top_depth, (task_d + sub_depth).max()))
         return nbox, nfirst, ncount, n_nodes, depth
 
-    def cast(self, origins, dirs, ok, cull_back=False):
+    def cast(self, origins, dirs, ok=None, cull_back=False, normalise=False):
         """Closest hit of each ray.
 
         Parameters
@@ -1629,10 +1633,13 @@ class BVH:
             Finite non-zero directions, used exactly as given; ``t`` is in units of their length (a
             distance for unit ones, which ``Scene.cast_rays`` makes). Unit ones (to ``UNIT_TOL``) take the
             float32 box test, others the float64 one.
-        ok : (N,) bool
-            Rays to cast; the others report a miss.
+        ok : (N,) bool, optional
+            Rays to cast (default: all); the others report a miss.
         cull_back : bool
             Ignore back faces (M-T ``det < 0``).
+        normalise : bool
+            Make the directions unit (``_unit_dir``, as ``unit_rays``) while sorting them, and leave out
+            rays with a non-finite value or a zero direction; ``t`` is then a distance.
 
         Returns
         -------
@@ -1645,18 +1652,18 @@ class BVH:
         """
         origins = np.ascontiguousarray(origins, dtype=np.float64)
         dirs = np.ascontiguousarray(dirs, dtype=np.float64)
-        ok = np.ascontiguousarray(ok, dtype=np.bool_)
         n = len(origins)
+        ok = np.ones(n, np.bool_) if ok is None else np.ascontiguousarray(ok, dtype=np.bool_)
         if origins.shape != (n, 3) or dirs.shape != (n, 3) or ok.shape != (n,):
             raise ValueError(f"origins, dirs (N, 3) and ok (N,) expected, got {origins.shape}, {dirs.shape}, "
                              f"{ok.shape}")
         out = (np.empty(n, np.int32), np.empty(n), np.empty(n), np.empty(n))
         for b0 in range(0, n, RAY_BATCH):
             b1 = min(n, b0 + RAY_BATCH)
-            m = int(np.count_nonzero(ok[b0:b1]))
-            rays, hits = self._scratch_rows(m)
-            pos = _sort_rays(origins[b0:b1], dirs[b0:b1], ok[b0:b1], self.centre, self.half_extent,
-                             b1 - b0 >= SORT_MIN_RAYS, rays)
+            rays, hits = self._scratch_rows(int(np.count_nonzero(ok[b0:b1])))
+            pos, m = _sort_rays(origins[b0:b1], dirs[b0:b1], ok[b0:b1], self.centre, self.half_extent,
+                                b1 - b0 >= SORT_MIN_RAYS, normalise, rays)
+            rays, hits = rays[:m], hits[:m]
             with parallel_chunksize(1):  # chunks of RAY_CHUNK rays, handed out dynamically
                 _cast(self.records, self.leaf_tri, self.leaf_face, self.centre, self.half_diag,
                       (WIDTH - 1) * (self.depth + 2) + 2, rays, bool(cull_back), hits)
