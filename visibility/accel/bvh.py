@@ -27,21 +27,33 @@ Traversal layout: 8-wide records, float32 boxes rounded outward, leaves as 4-lan
 The binary tree is collapsed into records of ``WIDTH`` = 8 children (each record opens its largest
 inner child until it has eight): 256 bytes, four cache lines, holding the eight child boxes relative
 to the scene centre in float32, every bound rounded *outward* (``nextafter`` after the conversion), and
-the children's references: a record index, or a leaf block and its face count. A leaf (at most
+one child word per child, ``ref << 3 | count``: a record (count 0), or a leaf block and its face count
+(1 to 4). A leaf (at most
 ``MAX_LEAF_SIZE`` = ``LEAF_WIDTH`` = 4 faces) is one block of ``leaf_tri`` (B, 9 LEAF_WIDTH) float64,
 exact copies of the vertices as ``ax[4] ay[4] az[4] bx[4] .. cz[4]`` (unused lanes NaN, never hit),
 with the original ids in ``leaf_face`` (B, 4) (-1 in unused lanes).
 
 Traversal
 ---------
-- **Order of work.** Batches of ``SORT_MIN_RAYS`` or more are cast in the order of a coarse spatial
-  key (cells of the entry point and of the chord midpoint in the scene box, ``SORT_BITS`` per axis):
-  neighbouring rays then visit the same records (caches, branch predictors). Each chunk of
-  ``RAY_CHUNK`` rays copies its rays in, casts them and writes its hits out; chunks are handed to
-  threads dynamically. Results do not depend on the order (each ray is independent).
-- Per ray: an explicit stack, children entered nearest first (insertion by entry distance; a single
-  hit child is entered without touching the stack), a stacked child skipped when its entry distance
-  exceeds the current hit by more than ``PRUNE_REL`` (relative, as ``tiles.EARLY_OUT_REL``).
+- **Order of work.** Up to ``RAY_BATCH`` rays at a time are sorted (``_sort_rays``, a parallel
+  counting sort; batches of ``SORT_MIN_RAYS`` or more by a coarse spatial key: cells of the entry point
+  and of the chord midpoint in the scene box, ``SORT_BITS`` per axis) into packed 64-byte rows, one
+  non-temporal store a ray, so that neighbouring rays visit the same records (caches, branch
+  predictors) and the traversal reads its rays and writes its hits sequentially; ``_unsort_hits``
+  gathers the hits back into the input order. Reading the rays in sorted order from the caller's
+  arrays instead, and writing the hits there, cost the bunny's 10^6 random rays ~40 ms more, a third
+  of the cast. Chunks of ``RAY_CHUNK`` rays are handed to threads dynamically; each first sets up the
+  float32 box tests of its rays in one vector loop. Results do not depend on the order (each ray is
+  independent).
+- **Per ray** (``_trace``): an explicit stack of child keys, ``bits(t_near) << 32 | child word``
+  (``t_near >= +0`` in float32, so keys order as distances). A record's box test (``_box_push32``)
+  sorts the keys of its hit children with an 8-lane bitonic network onto the stack, farthest deepest,
+  and takes the nearest by a min reduction, off the network's path, to enter at once. There is no
+  branch on how many children were hit (one child against several was the least predictable branch of
+  the insertion it replaced: 12 % of the bunny's cast). A popped key is skipped when its entry distance
+  exceeds the current hit by more than ``PRUNE_REL`` (relative, as ``tiles.EARLY_OUT_REL``; compared
+  as float32 bits against the limit rounded up). Rays the float32 test does not take run an inlined
+  copy of the same loop with the float64 test (``_box_push``).
 - **The leaf test** (``_leaf_lanes``) is ``visibility.kernels.mt.intersect`` on the four lanes of a
   block at once, as LLVM vector code: the same IEEE operations in the same order per lane (no fused
   multiply-add), so each lane gives the scalar kernel's bits; lanes within ``EDGE_BAND`` of an edge are
@@ -83,11 +95,14 @@ Traversal
   per axis, ``e + pad`` for the ``lo`` planes and ``e - pad`` for the ``hi`` planes.
 
 Measured on the bunny, 1e6 random rays, 2 threads (``scripts/bench_bvh.py``): the float32 test and
-8-wide records took the traversal from 198 to 168 ms, the vector leaf test and full leaves to ~150 ms.
-Left out, each 0-7 % within noise: two rays interleaved per thread, up to 16 in flight (AMAC), a
-breadth-first ray-stream traversal, branch-free child ordering, prefetching the children, testing the
-previous ray's hit face first. A ray's traversal costs ~350 ns of CPU against ~150 ns when the same ray
-repeats (every branch predicted, every record cached): mispredictions and cache misses are what is left.
+8-wide records took the traversal from 198 to 168 ms, the vector leaf test and full leaves to ~150 ms,
+the sorted child keys to ~135, and the packed sorted rows to ~120 ms plus ~14 of sorting. Left out,
+each 0-7 % within noise: two rays interleaved per thread, up to 16 in flight (AMAC), a breadth-first
+ray-stream traversal, children in fixed octant slots (Ylitie et al. 2017: 22 % more box tests, slower),
+prefetching the children, testing the previous ray's hit face first, pruning the whole stack at each
+new hit, leaves as vertex indices or in float32 (half the memory, no faster: 1-3 %). A ray's traversal
+costs ~240 ns of CPU against ~185 ns when the same ray repeats (every branch predicted, every record
+cached).
 """
 
 from __future__ import annotations
@@ -1186,12 +1201,13 @@ def _store_ray_nt(typingctx, rays, row, ox, oy, oz, dx, dy, dz):
 
 @intrinsic
 def _sfence(typingctx):
-    """Order this thread's non-temporal stores before its later stores (x86 SFENCE)."""
+    """Order this thread's non-temporal stores before its later memory accesses, so the threads that
+    read the rows next see them (a sequentially consistent fence: MFENCE on x86, which orders
+    non-temporal stores too; DMB on ARM)."""
     sig = types.void()
 
     def codegen(context, builder, signature, args):
-        builder.call(cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), []),
-                                                    "llvm.x86.sse.sfence"), [])
+        builder.fence("seq_cst")
         return context.get_dummy_value()
 
     return sig, codegen
