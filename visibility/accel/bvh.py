@@ -1358,14 +1358,15 @@ def _trace(use32, recf, tri, face, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back
 # error_model="numpy": 1 / +-0 is +-inf (as ``_inv``), so the set-up loop has no branch and vectorises.
 @njit(cache=True, parallel=True, error_model="numpy")
 def _cast(recf, tri, face, centre, half_diag, stack_size, rays, cull_back, hits):
-    """Closest hits of the packed ``rays`` (M, 8: origin, direction) into ``hits`` (M, 4): face id (as a float, -1 on a
-    miss), t, u, v. In chunks of RAY_CHUNK rays, scheduled dynamically; each chunk first sets up the
-    float32 box tests of its rays in one vector loop."""
+    """Closest hits of the packed ``rays`` (M, 8: origin, direction, unused) into ``hits`` (M, 4): face
+    id (as a float, -1 on a miss), t, u, v. In chunks of RAY_CHUNK rays, scheduled dynamically; each
+    chunk first sets up the float32 box tests of its rays in one vector loop."""
     n = rays.shape[0]
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     c0 = centre[0]
     c1 = centre[1]
     c2 = centre[2]
+    flat = rays.reshape(-1)
     for ch in prange(n_chunks):
         stack = np.empty(stack_size + WIDTH, np.int64)
         tuv = np.empty(3 * LEAF_WIDTH)
@@ -1376,13 +1377,16 @@ def _cast(recf, tri, face, centre, half_diag, stack_size, rays, cull_back, hits)
         par = np.empty((9, m), np.float32)
         octant = np.empty(m, np.int64)
         tame = np.empty(m, np.bool_)
+        # flat, indexed from 0: LLVM vectorises this loop then (with 2D indexing it did not: 28 against
+        # 15 ns a ray)
+        chunk = flat[8 * i0:8 * (i0 + m)]
         for i in range(m):
-            ex = rays[i0 + i, 0] - c0
-            ey = rays[i0 + i, 1] - c1
-            ez = rays[i0 + i, 2] - c2
-            dx = rays[i0 + i, 3]
-            dy = rays[i0 + i, 4]
-            dz = rays[i0 + i, 5]
+            ex = chunk[8 * i] - c0
+            ey = chunk[8 * i + 1] - c1
+            ez = chunk[8 * i + 2] - c2
+            dx = chunk[8 * i + 3]
+            dy = chunk[8 * i + 4]
+            dz = chunk[8 * i + 5]
             d_ray = math.sqrt(ex * ex + ey * ey + ez * ez) + half_diag
             tame[i] = (d_ray >= TAME_MIN) & (d_ray <= TAME_MAX) & (abs(dx * dx + dy * dy + dz * dz - 1.0) <= UNIT_TOL)
             ix = 1.0 / dx
