@@ -547,6 +547,113 @@ def test_order_of_work_does_not_change_results():
         assert np.array_equal(whole[k], np.concatenate([p[k] for p in parts]))
 
 
+def test_batches_and_kept_scratch_rows_do_not_change_results(monkeypatch):
+    """Casts of more than ``RAY_BATCH`` rays run batch by batch, each sorted on its own, and reuse the
+    packed rows a previous cast left (larger or smaller): every variant gives the same bits as a fresh
+    BVH casting all rays at once, including rays not ok in the middle."""
+    V, F = ico_and_boxes(GEO_OFFSET)
+    rng = np.random.default_rng(10)
+    o, d = hard_rays(V, F, rng, n_random=9000)
+    ok = rng.random(len(o)) > 0.1
+    want = BVH(V, F, np.ones(len(F), bool)).cast(o, d, ok)
+    b = BVH(V, F, np.ones(len(F), bool))
+    b.cast(o[:50], d[:50], ok[:50])  # small scratch rows first: grown below
+    monkeypatch.setattr(bvh_mod, "RAY_BATCH", bvh_mod.SORT_MIN_RAYS + 123)
+    assert len(o) > 2 * bvh_mod.RAY_BATCH
+    for got in (b.cast(o, d, ok), b.cast(o, d, ok)):
+        for g, w in zip(got, want):
+            assert np.array_equal(g, w)
+    monkeypatch.setattr(bvh_mod, "RAY_BATCH", 1 << 20)
+    got = b.cast(o[:777], d[:777], ok[:777])  # rows kept from a larger cast
+    for g, w in zip(got, want):
+        assert np.array_equal(g, w[:777])
+
+
+def _random_records(rng, n_rec, empty_every):
+    W = bvh_mod.WIDTH
+    recf, reci = bvh_mod._aligned_records(n_rec)
+    lo = rng.normal(size=(n_rec, 3, W)).astype(np.float32)
+    hi = (lo + rng.random((n_rec, 3, W))).astype(np.float32)
+    recf[:, :3 * W] = lo.reshape(n_rec, -1)
+    recf[:, 3 * W:6 * W] = hi.reshape(n_rec, -1)
+    reci[:, bvh_mod._CHILD:bvh_mod._CHILD + W] = rng.integers(0, 1 << 28, size=(n_rec, W)) << 3 | \
+        rng.integers(0, bvh_mod.LEAF_WIDTH + 1, size=(n_rec, W))
+    reci[:, bvh_mod._CHILD + W:] = 0
+    recf[::empty_every, :3 * W] = np.inf
+    recf[::empty_every, 3 * W:6 * W] = -np.inf
+    return recf, reci
+
+
+@njit
+def _push_both(recf, ref, on, of, nn, ff, j, t32, e, pad64, inv, t_lim, stack, sp, out32, out64):
+    """``_box_push32`` and ``_box_push`` next to the box tests they extend (``_box_lanes32`` and
+    ``_box_lanes``), on the same ray."""
+    m32 = bvh_mod._box_lanes32(recf, ref, on[0], on[1], on[2], of[0], of[1], of[2], nn[0], nn[1], nn[2],
+                               ff[0], ff[1], ff[2], j[0], j[1], j[2], t32, out32)
+    near32, k32 = bvh_mod._box_push32(recf, ref, on[0], on[1], on[2], of[0], of[1], of[2], nn[0], nn[1],
+                                      nn[2], ff[0], ff[1], ff[2], j[0], j[1], j[2], t32, stack, sp)
+    m64 = bvh_mod._box_lanes(recf, ref, e[0] + pad64, e[1] + pad64, e[2] + pad64, e[0] - pad64, e[1] - pad64,
+                             e[2] - pad64, inv[0], inv[1], inv[2], inv[0] >= 0.0, inv[1] >= 0.0, inv[2] >= 0.0,
+                             t_lim, out64)
+    near64, k64 = bvh_mod._box_push(recf, ref, e[0] + pad64, e[1] + pad64, e[2] + pad64, e[0] - pad64,
+                                    e[1] - pad64, e[2] - pad64, inv[0], inv[1], inv[2], inv[0] >= 0.0,
+                                    inv[1] >= 0.0, inv[2] >= 0.0, t_lim, stack, sp + bvh_mod.WIDTH)
+    return m32, near32, k32, m64, near64, k64
+
+
+def _keys_want(recf, reci, ref, mask, t_near32):
+    """The definition of the pushed keys: ``bits(t_near) << 32 | child word`` of the hit lanes."""
+    W = bvh_mod.WIDTH
+    child = reci[ref, bvh_mod._CHILD:bvh_mod._CHILD + W].astype(np.int64)
+    bits = np.asarray(t_near32, np.float32).view(np.uint32).astype(np.int64)
+    hit = [(mask >> q) & 1 for q in range(W)]
+    return sorted((int(bits[q]) << 32 | int(child[q]) for q in range(W) if hit[q]), reverse=True)
+
+
+def test_push_sorts_the_hit_childrens_keys_onto_the_stack():
+    """``_box_push32`` and ``_box_push`` hit the lanes their box tests hit and put exactly those lanes'
+    keys on the stack, descending (nearest on top), with the nearest returned as well; the float64 test's
+    t_near is rounded to float32 for the key, and every key's distance is >= +0 (so keys order as
+    distances). Random boxes, rays aimed at them, pruning limits, empty records."""
+    rng = np.random.default_rng(12)
+    W = bvh_mod.WIDTH
+    recf, reci = _random_records(rng, 64, 7)
+    stack = np.full(64, -7, np.int64)
+    out32, out64 = np.empty(W), np.empty(W)
+    counts = np.zeros(W + 1, int)
+    for i in range(4000):
+        r = i % 64
+        e = rng.normal(size=3) * 3.0
+        if r % 7:  # aim at a lane's box
+            q = rng.integers(0, W)
+            target = 0.5 * (recf[r, [q, W + q, 2 * W + q]] + recf[r, [3 * W + q, 4 * W + q, 5 * W + q]])
+            d = unit(target - e + 0.3 * rng.normal(size=3))
+        else:
+            d = unit(rng.normal(size=3))
+        inv = np.array([bvh_mod._inv(x) for x in d])
+        j = np.clip(inv, -bvh_mod.INV_MAX, bvh_mod.INV_MAX).astype(np.float32)
+        s = inv >= 0
+        on = np.where(s, np.arange(3) * W, (3 + np.arange(3)) * W)
+        of = np.where(s, (3 + np.arange(3)) * W, np.arange(3) * W)
+        pad32 = bvh_mod.BOX_PAD_REL32 * (np.linalg.norm(e) + 3.0)
+        nn = (-(e + np.where(s, pad32, -pad32)) * j.astype(np.float64)).astype(np.float32)
+        ff = (-(e - np.where(s, pad32, -pad32)) * j.astype(np.float64)).astype(np.float32)
+        t_lim = np.inf if i % 3 else float(rng.uniform(0.5, 6.0))
+        t32 = np.nextafter(np.float32(t_lim), np.float32(np.inf))
+        sp = int(rng.integers(0, 20))
+        m32, near32, k32, m64, near64, k64 = _push_both(recf, r, on, of, nn, ff, j, t32, e, 1e-12, inv, t_lim,
+                                                        stack, sp, out32, out64)
+        for mask, near, k, t_near, base in ((m32, near32, k32, out32, sp), (m64, near64, k64, out64, sp + W)):
+            want = _keys_want(recf, reci, r, mask, t_near.astype(np.float32))
+            assert k == len(want) == bin(mask).count("1")
+            assert stack[base:base + k].tolist() == want
+            if k:
+                assert near == want[-1]
+                assert not np.signbit(t_near[[q for q in range(W) if (mask >> q) & 1]]).any()  # not even -0
+        counts[k32] += 1
+    assert counts[0] > 100 and counts[1] > 100 and counts[2:].sum() > 100
+
+
 @njit
 def _box_lanes_both(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim, out1, out2):
     m1 = bvh_mod._box_lanes(recf, ref, clx, cly, clz, chx, chy, chz, ix, iy, iz, sx, sy, sz, t_lim, out1)
