@@ -259,6 +259,111 @@ def _write_miss(p, out_f, out_t, out_depth, out_bary):
     out_bary[p, 1] = 0.0
 
 
+# ------------------------------------------------------------------ pieces the four cast loops share
+# (inline: each loop compiles to the code it had with them written out)
+
+@njit(cache=True, inline="always")
+def _longest_run(start):
+    """Largest ``start[c + 1] - start[c]``, at least 1: the size of a per-thread buffer."""
+    n = 1
+    for c in range(start.shape[0] - 1):
+        n = max(n, start[c + 1] - start[c])
+    return n
+
+
+@njit(cache=True, inline="always")
+def _hit_buffers(n):
+    """Per-thread closest hit (t, face, u, v) and ray (world direction, camera z) of ``n`` pixels."""
+    return np.empty(n), np.empty(n, np.int32), np.empty(n), np.empty(n), np.empty((n, 4))
+
+
+@njit(cache=True, inline="always")
+def _start_pixel(q, wx, wy, wz, cz, rd, bt, bf):
+    rd[q, 0] = wx
+    rd[q, 1] = wy
+    rd[q, 2] = wz
+    rd[q, 3] = cz
+    bt[q] = np.inf
+    bf[q] = -1
+
+
+@njit(cache=True, inline="always")
+def _start_pixel_method(q, wx, wy, wz, x, y, cz, rd, rf, bt, bf):
+    """``_start_pixel``, and the ray in the method's precision with its normalised point (``rf``)."""
+    _start_pixel(q, wx, wy, wz, cz, rd, bt, bf)
+    rf[q, 0] = wx
+    rf[q, 1] = wy
+    rf[q, 2] = wz
+    rf[q, 3] = x
+    rf[q, 4] = y
+    rf[q, 5] = cz
+
+
+@njit(cache=True, inline="always")
+def _face_vertices(verts, faces, f):
+    a = verts[faces[f, 0]]
+    b = verts[faces[f, 1]]
+    c = verts[faces[f, 2]]
+    return a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2]
+
+
+@njit(cache=True, inline="always")
+def _tile_done(k, f, zmin, zmax_tile, bt, rd, tw, th):
+    """Tile-level early out: faces come nearest first, so once every pixel has a hit and face ``f``
+    starts beyond the deepest of them, no later face can be closer anywhere in the tile. Returns (done,
+    zmax_tile), the deepest hit refreshed every TILE_FULL_CHECK faces while some pixel has none."""
+    if k % TILE_FULL_CHECK == 0 and zmax_tile == np.inf:
+        zmax_tile = _tile_zmax(bt, rd, tw, th)
+    return zmin[f] * (1.0 - EARLY_OUT_REL) > zmax_tile, zmax_tile
+
+
+@njit(cache=True, inline="always")
+def _pixel_range(box, f, tx, ty, tw, th):
+    """The tile's pixels inside face ``f``'s box: (i0, i1, j0, j1), empty when i0 > i1 or j0 > j1."""
+    i0 = max(int(np.ceil(box[f, 0])), tx)
+    i1 = min(int(np.floor(box[f, 1])), tx + tw - 1)
+    j0 = max(int(np.ceil(box[f, 2])), ty)
+    j1 = min(int(np.floor(box[f, 3])), ty + th - 1)
+    return i0, i1, j0, j1
+
+
+@njit(cache=True, inline="always")
+def _keep_closest(q, f, t, u, v, bt, bf, bu, bv):
+    """The closest-hit rule: smaller t, or equal t and a smaller face id."""
+    if t < bt[q] or (t == bt[q] and t < np.inf and f < bf[q]):
+        bt[q] = t
+        bf[q] = f
+        bu[q] = u
+        bv[q] = v
+
+
+@njit(cache=True, inline="always")
+def _write_tile(tx, ty, tw, th, width, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary):
+    for j in range(th):
+        for i in range(tw):
+            q = j * TILE + i
+            p = (ty + j) * width + tx + i
+            if bf[q] >= 0:
+                _write(p, bf[q], bt[q], bu[q], bv[q], rd[q, 3], out_f, out_t, out_depth, out_bary)
+            else:
+                _write_miss(p, out_f, out_t, out_depth, out_bary)
+
+
+@njit(cache=True, inline="always")
+def _write_tile_misses(tx, ty, tw, th, width, out_f, out_t, out_depth, out_bary):
+    for j in range(th):
+        for i in range(tw):
+            _write_miss((ty + j) * width + tx + i, out_f, out_t, out_depth, out_bary)
+
+
+@njit(cache=True, inline="always")
+def _write_cell(pix_list, p0, m, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary):
+    """A cell's hits (its misses are written up front, by ``cast_camera``)."""
+    for q in range(m):
+        if bf[q] >= 0:
+            _write(pix_list[p0 + q], bf[q], bt[q], bu[q], bv[q], rd[q, 3], out_f, out_t, out_depth, out_bary)
+
+
 @njit(cache=True, parallel=True)
 def cast_pinhole_tiles(verts, faces, box, zmin, edges, cell_start, cell_faces, nx, ny, width, height,
                        fx, skew, cx, fy, cy, R, cull_back, out_f, out_t, out_depth, out_bary):
@@ -268,17 +373,10 @@ def cast_pinhole_tiles(verts, faces, box, zmin, edges, cell_start, cell_faces, n
     ``calib.rays`` (the same bits as ``Camera.pixel_rays``). Writes every pixel of ``out_*`` (flat,
     row-major): the closest hit, or the miss values (-1, inf, 0, 0).
     """
-    max_list = 0
-    for c in range(cell_start.shape[0] - 1):
-        max_list = max(max_list, cell_start[c + 1] - cell_start[c])
-    n_px = TILE * TILE
+    max_list = _longest_run(cell_start)
     for row in prange(ny):
-        bt = np.empty(n_px)
-        bf = np.empty(n_px, np.int32)
-        bu = np.empty(n_px)
-        bv = np.empty(n_px)
-        rd = np.empty((n_px, 4))
-        lst = np.empty(max(max_list, 1), np.int32)
+        bt, bf, bu, bv, rd = _hit_buffers(TILE * TILE)
+        lst = np.empty(max_list, np.int32)
         ty = row * TILE
         th = min(TILE, height - ty)
         for col in range(nx):
@@ -288,44 +386,25 @@ def cast_pinhole_tiles(verts, faces, box, zmin, edges, cell_start, cell_faces, n
             tx = col * TILE
             tw = min(TILE, width - tx)
             if s0 == s1:
-                for j in range(th):
-                    for i in range(tw):
-                        _write_miss((ty + j) * width + tx + i, out_f, out_t, out_depth, out_bary)
+                _write_tile_misses(tx, ty, tw, th, width, out_f, out_t, out_depth, out_bary)
                 continue
             for j in range(th):
                 for i in range(tw):
-                    q = j * TILE + i
                     x, y = pixel_to_normalized(float(tx + i), float(ty + j), fx, skew, cx, fy, cy)
                     _, _, cz, wx, wy, wz = normalized_to_ray(x, y, R)
-                    rd[q, 0] = wx
-                    rd[q, 1] = wy
-                    rd[q, 2] = wz
-                    rd[q, 3] = cz
-                    bt[q] = np.inf
-                    bf[q] = -1
+                    _start_pixel(j * TILE + i, wx, wy, wz, cz, rd, bt, bf)
             n = _sort_by_zmin(cell_faces, s0, s1, zmin, lst)
             zmax_tile = np.inf
             for k in range(n):
                 f = lst[k]
-                # Tile-level early out: faces come nearest first, so once every pixel has a hit and this
-                # face starts beyond the deepest of them, no later face can be closer anywhere in the tile.
-                if k % TILE_FULL_CHECK == 0 and zmax_tile == np.inf:
-                    zmax_tile = _tile_zmax(bt, rd, tw, th)
-                if zmin[f] * (1.0 - EARLY_OUT_REL) > zmax_tile:
+                done, zmax_tile = _tile_done(k, f, zmin, zmax_tile, bt, rd, tw, th)
+                if done:
                     break
-                i0 = max(int(np.ceil(box[f, 0])), tx)
-                i1 = min(int(np.floor(box[f, 1])), tx + tw - 1)
-                j0 = max(int(np.ceil(box[f, 2])), ty)
-                j1 = min(int(np.floor(box[f, 3])), ty + th - 1)
+                i0, i1, j0, j1 = _pixel_range(box, f, tx, ty, tw, th)
                 if i0 > i1 or j0 > j1:
                     continue
                 zf = zmin[f] * (1.0 - EARLY_OUT_REL)
-                a = verts[faces[f, 0]]
-                b = verts[faces[f, 1]]
-                cc = verts[faces[f, 2]]
-                ax, ay, az = a[0], a[1], a[2]
-                bx, by, bz = b[0], b[1], b[2]
-                cx_, cy_, cz_ = cc[0], cc[1], cc[2]
+                ax, ay, az, bx, by, bz, cx_, cy_, cz_ = _face_vertices(verts, faces, f)
                 for j in range(j0, j1 + 1):
                     for i in range(i0, i1 + 1):
                         q = (j - ty) * TILE + (i - tx)
@@ -335,19 +414,8 @@ def cast_pinhole_tiles(verts, faces, box, zmin, edges, cell_start, cell_faces, n
                             continue
                         t, u, v = intersect(ax, ay, az, bx, by, bz, cx_, cy_, cz_,
                                             rd[q, 0], rd[q, 1], rd[q, 2], cull_back)
-                        if t < bt[q] or (t == bt[q] and t < np.inf and f < bf[q]):
-                            bt[q] = t
-                            bf[q] = f
-                            bu[q] = u
-                            bv[q] = v
-            for j in range(th):
-                for i in range(tw):
-                    q = j * TILE + i
-                    p = (ty + j) * width + tx + i
-                    if bf[q] >= 0:
-                        _write(p, bf[q], bt[q], bu[q], bv[q], rd[q, 3], out_f, out_t, out_depth, out_bary)
-                    else:
-                        _write_miss(p, out_f, out_t, out_depth, out_bary)
+                        _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
+            _write_tile(tx, ty, tw, th, width, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary)
 
 
 @njit(cache=True)
@@ -382,18 +450,11 @@ def cast_scattered_cells(verts, faces, box, zmin, edges, cell_start, cell_faces,
     the cell's pixels whose undistorted coordinates lie in its box. Rays come from the undistorted
     normalised coordinates ``xy`` through ``calib.rays`` (the same bits as ``Camera.pixel_rays``)."""
     n_cells = cell_start.shape[0] - 1
-    max_list = 1
-    max_pix = 1
-    for c in range(n_cells):
-        max_list = max(max_list, cell_start[c + 1] - cell_start[c])
-        max_pix = max(max_pix, pix_start[c + 1] - pix_start[c])
+    max_list = _longest_run(cell_start)
+    max_pix = _longest_run(pix_start)
     n_chunks = min(n_cells, 256)
     for chunk in prange(n_chunks):
-        bt = np.empty(max_pix)
-        bf = np.empty(max_pix, np.int32)
-        bu = np.empty(max_pix)
-        bv = np.empty(max_pix)
-        rd = np.empty((max_pix, 4))
+        bt, bf, bu, bv, rd = _hit_buffers(max_pix)
         lst = np.empty(max_list, np.int32)
         for c in range(chunk, n_cells, n_chunks):
             s0 = cell_start[c]
@@ -406,22 +467,12 @@ def cast_scattered_cells(verts, faces, box, zmin, edges, cell_start, cell_faces,
             for q in range(m):
                 p = pix_list[p0 + q]
                 _, _, cz, wx, wy, wz = normalized_to_ray(xy[p, 0], xy[p, 1], R)
-                rd[q, 0] = wx
-                rd[q, 1] = wy
-                rd[q, 2] = wz
-                rd[q, 3] = cz
-                bt[q] = np.inf
-                bf[q] = -1
+                _start_pixel(q, wx, wy, wz, cz, rd, bt, bf)
             n = _sort_by_zmin(cell_faces, s0, s1, zmin, lst)
             for k in range(n):
                 f = lst[k]
                 zf = zmin[f] * (1.0 - EARLY_OUT_REL)
-                a = verts[faces[f, 0]]
-                b = verts[faces[f, 1]]
-                cc = verts[faces[f, 2]]
-                ax, ay, az = a[0], a[1], a[2]
-                bx, by, bz = b[0], b[1], b[2]
-                cx_, cy_, cz_ = cc[0], cc[1], cc[2]
+                ax, ay, az, bx, by, bz, cx_, cy_, cz_ = _face_vertices(verts, faces, f)
                 u0, u1, v0, v1 = box[f, 0], box[f, 1], box[f, 2], box[f, 3]
                 for q in range(m):
                     p = pix_list[p0 + q]
@@ -435,14 +486,8 @@ def cast_scattered_cells(verts, faces, box, zmin, edges, cell_start, cell_faces,
                         continue
                     t, u, v = intersect(ax, ay, az, bx, by, bz, cx_, cy_, cz_, rd[q, 0], rd[q, 1], rd[q, 2],
                                         cull_back)
-                    if t < bt[q] or (t == bt[q] and t < np.inf and f < bf[q]):
-                        bt[q] = t
-                        bf[q] = f
-                        bu[q] = u
-                        bv[q] = v
-            for q in range(m):
-                if bf[q] >= 0:
-                    _write(pix_list[p0 + q], bf[q], bt[q], bu[q], bv[q], rd[q, 3], out_f, out_t, out_depth, out_bary)
+                    _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
+            _write_cell(pix_list, p0, m, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary)
 
 
 # ------------------------------------------------------------------ the other methods, same loops
@@ -461,18 +506,11 @@ def cast_pinhole_tiles_method(verts, verts_cam, faces, box, zmin, edges, cell_st
                               height, fx, skew, cx, fy, cy, R, cull_back, code, out_f, out_t, out_depth, out_bary):
     """``cast_pinhole_tiles`` with the method ``code``; ``verts``/``verts_cam`` (world axes / camera frame,
     relative to the centre) in the method's precision, which the rays are rounded to as well."""
-    max_list = 0
-    for c in range(cell_start.shape[0] - 1):
-        max_list = max(max_list, cell_start[c + 1] - cell_start[c])
-    n_px = TILE * TILE
+    max_list = _longest_run(cell_start)
     for row in prange(ny):
-        bt = np.empty(n_px)
-        bf = np.empty(n_px, np.int32)
-        bu = np.empty(n_px)
-        bv = np.empty(n_px)
-        rd = np.empty((n_px, 4))
-        rf = np.empty((n_px, 6), verts.dtype)
-        lst = np.empty(max(max_list, 1), np.int32)
+        bt, bf, bu, bv, rd = _hit_buffers(TILE * TILE)
+        rf = np.empty((TILE * TILE, 6), verts.dtype)
+        lst = np.empty(max_list, np.int32)
         ty = row * TILE
         th = min(TILE, height - ty)
         for col in range(nx):
@@ -482,45 +520,25 @@ def cast_pinhole_tiles_method(verts, verts_cam, faces, box, zmin, edges, cell_st
             tx = col * TILE
             tw = min(TILE, width - tx)
             if s0 == s1:
-                for j in range(th):
-                    for i in range(tw):
-                        _write_miss((ty + j) * width + tx + i, out_f, out_t, out_depth, out_bary)
+                _write_tile_misses(tx, ty, tw, th, width, out_f, out_t, out_depth, out_bary)
                 continue
             for j in range(th):
                 for i in range(tw):
-                    q = j * TILE + i
                     x, y = pixel_to_normalized(float(tx + i), float(ty + j), fx, skew, cx, fy, cy)
                     _, _, cz, wx, wy, wz = normalized_to_ray(x, y, R)
-                    rd[q, 0] = wx
-                    rd[q, 1] = wy
-                    rd[q, 2] = wz
-                    rd[q, 3] = cz
-                    rf[q, 0] = wx
-                    rf[q, 1] = wy
-                    rf[q, 2] = wz
-                    rf[q, 3] = x
-                    rf[q, 4] = y
-                    rf[q, 5] = cz
-                    bt[q] = np.inf
-                    bf[q] = -1
+                    _start_pixel_method(j * TILE + i, wx, wy, wz, x, y, cz, rd, rf, bt, bf)
             n = _sort_by_zmin(cell_faces, s0, s1, zmin, lst)
             zmax_tile = np.inf
             for k in range(n):
                 f = lst[k]
-                if k % TILE_FULL_CHECK == 0 and zmax_tile == np.inf:
-                    zmax_tile = _tile_zmax(bt, rd, tw, th)
-                if zmin[f] * (1.0 - EARLY_OUT_REL) > zmax_tile:
+                done, zmax_tile = _tile_done(k, f, zmin, zmax_tile, bt, rd, tw, th)
+                if done:
                     break
-                i0 = max(int(np.ceil(box[f, 0])), tx)
-                i1 = min(int(np.floor(box[f, 1])), tx + tw - 1)
-                j0 = max(int(np.ceil(box[f, 2])), ty)
-                j1 = min(int(np.floor(box[f, 3])), ty + th - 1)
+                i0, i1, j0, j1 = _pixel_range(box, f, tx, ty, tw, th)
                 if i0 > i1 or j0 > j1:
                     continue
                 zf = zmin[f] * (1.0 - EARLY_OUT_REL)
-                a = verts[faces[f, 0]]
-                b = verts[faces[f, 1]]
-                cc = verts[faces[f, 2]]
+                ax, ay, az, bx, by, bz, cx_, cy_, cz_ = _face_vertices(verts, faces, f)
                 pa = verts_cam[faces[f, 0]]
                 pb = verts_cam[faces[f, 1]]
                 pc = verts_cam[faces[f, 2]]
@@ -531,22 +549,10 @@ def cast_pinhole_tiles_method(verts, verts_cam, faces, box, zmin, edges, cell_st
                             continue
                         if not _pretest(edges, f, float(i), float(j)):
                             continue
-                        t, u, v = method_hit(code, a[0], a[1], a[2], b[0], b[1], b[2], cc[0], cc[1], cc[2],
-                                             pa, pb, pc, rf[q, 0], rf[q, 1], rf[q, 2], rf[q, 3], rf[q, 4],
-                                             rf[q, 5], cull_back)
-                        if t < bt[q] or (t == bt[q] and t < np.inf and f < bf[q]):
-                            bt[q] = t
-                            bf[q] = f
-                            bu[q] = u
-                            bv[q] = v
-            for j in range(th):
-                for i in range(tw):
-                    q = j * TILE + i
-                    p = (ty + j) * width + tx + i
-                    if bf[q] >= 0:
-                        _write(p, bf[q], bt[q], bu[q], bv[q], rd[q, 3], out_f, out_t, out_depth, out_bary)
-                    else:
-                        _write_miss(p, out_f, out_t, out_depth, out_bary)
+                        t, u, v = method_hit(code, ax, ay, az, bx, by, bz, cx_, cy_, cz_, pa, pb, pc,
+                                             rf[q, 0], rf[q, 1], rf[q, 2], rf[q, 3], rf[q, 4], rf[q, 5], cull_back)
+                        _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
+            _write_tile(tx, ty, tw, th, width, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -554,18 +560,11 @@ def cast_scattered_cells_method(verts, verts_cam, faces, box, zmin, edges, cell_
                                 pix_list, pix_uv, xy, R, cull_back, code, out_f, out_t, out_depth, out_bary):
     """``cast_scattered_cells`` with the method ``code`` (see ``cast_pinhole_tiles_method``)."""
     n_cells = cell_start.shape[0] - 1
-    max_list = 1
-    max_pix = 1
-    for c in range(n_cells):
-        max_list = max(max_list, cell_start[c + 1] - cell_start[c])
-        max_pix = max(max_pix, pix_start[c + 1] - pix_start[c])
+    max_list = _longest_run(cell_start)
+    max_pix = _longest_run(pix_start)
     n_chunks = min(n_cells, 256)
     for chunk in prange(n_chunks):
-        bt = np.empty(max_pix)
-        bf = np.empty(max_pix, np.int32)
-        bu = np.empty(max_pix)
-        bv = np.empty(max_pix)
-        rd = np.empty((max_pix, 4))
+        bt, bf, bu, bv, rd = _hit_buffers(max_pix)
         rf = np.empty((max_pix, 6), verts.dtype)
         lst = np.empty(max_list, np.int32)
         for c in range(chunk, n_cells, n_chunks):
@@ -579,25 +578,12 @@ def cast_scattered_cells_method(verts, verts_cam, faces, box, zmin, edges, cell_
             for q in range(m):
                 p = pix_list[p0 + q]
                 _, _, cz, wx, wy, wz = normalized_to_ray(xy[p, 0], xy[p, 1], R)
-                rd[q, 0] = wx
-                rd[q, 1] = wy
-                rd[q, 2] = wz
-                rd[q, 3] = cz
-                rf[q, 0] = wx
-                rf[q, 1] = wy
-                rf[q, 2] = wz
-                rf[q, 3] = xy[p, 0]
-                rf[q, 4] = xy[p, 1]
-                rf[q, 5] = cz
-                bt[q] = np.inf
-                bf[q] = -1
+                _start_pixel_method(q, wx, wy, wz, xy[p, 0], xy[p, 1], cz, rd, rf, bt, bf)
             n = _sort_by_zmin(cell_faces, s0, s1, zmin, lst)
             for k in range(n):
                 f = lst[k]
                 zf = zmin[f] * (1.0 - EARLY_OUT_REL)
-                a = verts[faces[f, 0]]
-                b = verts[faces[f, 1]]
-                cc = verts[faces[f, 2]]
+                ax, ay, az, bx, by, bz, cx_, cy_, cz_ = _face_vertices(verts, faces, f)
                 pa = verts_cam[faces[f, 0]]
                 pb = verts_cam[faces[f, 1]]
                 pc = verts_cam[faces[f, 2]]
@@ -612,17 +598,10 @@ def cast_scattered_cells_method(verts, verts_cam, faces, box, zmin, edges, cell_
                         continue
                     if not _pretest(edges, f, x, y):
                         continue
-                    t, u, v = method_hit(code, a[0], a[1], a[2], b[0], b[1], b[2], cc[0], cc[1], cc[2],
-                                         pa, pb, pc, rf[q, 0], rf[q, 1], rf[q, 2], rf[q, 3], rf[q, 4], rf[q, 5],
-                                         cull_back)
-                    if t < bt[q] or (t == bt[q] and t < np.inf and f < bf[q]):
-                        bt[q] = t
-                        bf[q] = f
-                        bu[q] = u
-                        bv[q] = v
-            for q in range(m):
-                if bf[q] >= 0:
-                    _write(pix_list[p0 + q], bf[q], bt[q], bu[q], bv[q], rd[q, 3], out_f, out_t, out_depth, out_bary)
+                    t, u, v = method_hit(code, ax, ay, az, bx, by, bz, cx_, cy_, cz_, pa, pb, pc,
+                                         rf[q, 0], rf[q, 1], rf[q, 2], rf[q, 3], rf[q, 4], rf[q, 5], cull_back)
+                    _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
+            _write_cell(pix_list, p0, m, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary)
 
 
 @njit(cache=True)

@@ -63,7 +63,7 @@ import numpy as np
 from numba import njit, types
 from numba.extending import overload
 
-from .mt import intersect
+from .mt import edge_functions, intersect, mt_det, mt_solve, shear
 
 #: The methods and their codes inside the kernels (a predictable branch per ray/triangle pair).
 METHODS = {
@@ -123,22 +123,10 @@ def moller_trumbore(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back, e
     Returns (t, u, v, det) in the inputs' float type, ``t = inf`` on a miss."""
     zero = like(dx, 0.0)
     one = like(dx, 1.0)
-    e1x, e1y, e1z = bx - ax, by - ay, bz - az
-    e2x, e2y, e2z = cx - ax, cy - ay, cz - az
-    px = dy * e2z - dz * e2y
-    py = dz * e2x - dx * e2z
-    pz = dx * e2y - dy * e2x
-    det = e1x * px + e1y * py + e1z * pz
+    det, e1, e2, p = mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
     if not (abs(det) > eps) or (cull_back and det < zero):
         return like(dx, INF), zero, zero, det
-    inv = one / det
-    sx, sy, sz = -ax, -ay, -az
-    u = (sx * px + sy * py + sz * pz) * inv
-    qx = sy * e1z - sz * e1y
-    qy = sz * e1x - sx * e1z
-    qz = sx * e1y - sy * e1x
-    v = (dx * qx + dy * qy + dz * qz) * inv
-    t = (e2x * qx + e2y * qy + e2z * qz) * inv
+    t, u, v = mt_solve(ax, ay, az, dx, dy, dz, one / det, e1, e2, p)
     if not (t > zero) or u < zero or v < zero or u + v > one:
         return like(dx, INF), zero, zero, det
     return t, u, v, det
@@ -150,42 +138,21 @@ def watertight_weights(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     (unnormalised barycentrics of A, B, C), their sum (the sign of M-T's ``det``) and ``T = t * det``."""
     zero = like(dx, 0.0)
     one = like(dx, 1.0)
-    adx, ady, adz = abs(dx), abs(dy), abs(dz)
-    if adx >= ady and adx >= adz:
-        kz = 0
-    elif ady >= adz:
-        kz = 1
-    else:
-        kz = 2
-    kx = (kz + 1) % 3
-    ky = (kx + 1) % 3
-    d = (dx, dy, dz)
-    if d[kz] < zero:  # keep the winding: a front face has det > 0 whatever the direction's sign
-        kx, ky = ky, kx
-    a = (ax, ay, az)
-    b = (bx, by, bz)
-    c = (cx, cy, cz)
-    sx = d[kx] / d[kz]
-    sy = d[ky] / d[kz]
-    sz = one / d[kz]
-    a_x = a[kx] - sx * a[kz]
-    a_y = a[ky] - sy * a[kz]
-    b_x = b[kx] - sx * b[kz]
-    b_y = b[ky] - sy * b[kz]
-    c_x = c[kx] - sx * c[kz]
-    c_y = c[ky] - sy * c[kz]
-    wu = c_x * b_y - c_y * b_x
-    wv = a_x * c_y - a_y * c_x
-    ww = b_x * a_y - b_y * a_x
+    sheared, (a_kz, b_kz, c_kz), dkz = shear(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
+    a_x, a_y, b_x, b_y, c_x, c_y = sheared
+    wu, wv, ww = edge_functions(sheared)
     if wu == zero or wv == zero or ww == zero:
         # the paper's fallback: an edge function exactly 0 in float is recomputed in double
         # (in float64 this recomputes the same values)
         wu = like(dx, np.float64(c_x) * np.float64(b_y) - np.float64(c_y) * np.float64(b_x))
         wv = like(dx, np.float64(a_x) * np.float64(c_y) - np.float64(a_y) * np.float64(c_x))
         ww = like(dx, np.float64(b_x) * np.float64(a_y) - np.float64(b_y) * np.float64(a_x))
+    if dkz < zero:  # keep the winding: a front face has det > 0 whatever the direction's sign
+        wu, wv, ww = -wu, -wv, -ww
+    sz = one / dkz
     det = wu + wv + ww
     inside = not ((wu < zero or wv < zero or ww < zero) and (wu > zero or wv > zero or ww > zero)) and det != zero
-    tt = wu * (sz * a[kz]) + wv * (sz * b[kz]) + ww * (sz * c[kz])
+    tt = wu * (sz * a_kz) + wv * (sz * b_kz) + ww * (sz * c_kz)
     return inside, wu, wv, ww, det, tt
 
 
@@ -268,30 +235,19 @@ def barycentric_2d(pax, pay, paz, pbx, pby, pbz, pcx, pcy, pcz, x, y, ray_z, cul
 
 @njit(cache=True)
 def moller_trumbore_watertight_f32(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back):
-    """``mt.intersect`` line for line in the inputs' type, with ``EDGE_BAND_F32`` as the band. Kept apart
-    from ``mt.intersect`` because its band cases go to the paper's full test (``watertight_weights``, which
-    recomputes an edge function that is exactly 0 in float32 in double); the engine's float64-only
-    fallback (``mt.watertight_inside``) has no use for that step and stays the smaller kernel."""
+    """``mt.intersect`` in the inputs' type (the same ``mt_det``/``mt_solve`` core), with ``EDGE_BAND_F32``
+    as the band. Its band cases go to the paper's full test (``watertight_weights``, which recomputes an
+    edge function that is exactly 0 in float32 in double); the engine's float64-only fallback
+    (``mt.watertight_inside``) has no use for that step and stays the smaller kernel. Both share
+    ``mt.shear`` and ``mt.edge_functions``."""
     zero = like(dx, 0.0)
     one = like(dx, 1.0)
     band = like(dx, EDGE_BAND_F32)
     miss = like(dx, INF)
-    e1x, e1y, e1z = bx - ax, by - ay, bz - az
-    e2x, e2y, e2z = cx - ax, cy - ay, cz - az
-    px = dy * e2z - dz * e2y
-    py = dz * e2x - dx * e2z
-    pz = dx * e2y - dy * e2x
-    det = e1x * px + e1y * py + e1z * pz
+    det, e1, e2, p = mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
     if not (det > zero or det < zero) or (cull_back and det < zero):
         return miss, zero, zero
-    inv = one / det
-    sx, sy, sz = -ax, -ay, -az
-    u = (sx * px + sy * py + sz * pz) * inv
-    qx = sy * e1z - sz * e1y
-    qy = sz * e1x - sx * e1z
-    qz = sx * e1y - sy * e1x
-    v = (dx * qx + dy * qy + dz * qz) * inv
-    t = (e2x * qx + e2y * qy + e2z * qz) * inv
+    t, u, v = mt_solve(ax, ay, az, dx, dy, dz, one / det, e1, e2, p)
     if not (t > zero):
         return miss, zero, zero
     w = one - u - v
