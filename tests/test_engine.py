@@ -231,11 +231,7 @@ def test_mesh_behind_or_outside_camera_gives_empty_result():
 
 def test_faces_crossing_the_camera_plane():
     """A vertex behind the camera: the part in front is still seen exactly (reference agreement)."""
-    rng = np.random.default_rng(1)
-    v = rng.uniform(-1, 1, size=(60, 3))
-    v[:, 1] *= 3.0
-    f = rng.integers(0, 60, size=(40, 3))
-    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    v, f = cases.faces_around_origin(np.random.default_rng(1))
     cam = pinhole(64, 48, 0.5).look_at((0, 0, 0), (0, 1, 0))
     s = Scene((v, f))
     hits = assert_matches_reference(s, cam)

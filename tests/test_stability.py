@@ -395,11 +395,7 @@ def case_crossing(ctx, rates):
     """Random triangles around the camera, many with a vertex behind it, against the float64 brute force."""
     out = {c: [0, 0] for c in CONFIGS}
     for seed in range(6):
-        rng = np.random.default_rng(100 + seed)
-        v = rng.uniform(-1, 1, size=(60, 3))
-        v[:, 1] *= 3.0
-        f = rng.integers(0, 60, size=(40, 3))
-        f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+        v, f = cases.faces_around_origin(np.random.default_rng(100 + seed))
         cam = pinhole(48, 36, 0.5).look_at((0, 0, 0), (0, 1, 0))
         scene = Scene((v, f))
         origins, dirs, _ = cam.pixel_rays()

@@ -322,6 +322,13 @@ def _bin_range_parallel(pb, s, e, cmin, scale, nb, n_parts, cnt, bb):
         bb[q] = x
 
 
+@njit(cache=True, inline="always")
+def _grown(bb, q, lx, ly, lz, hx, hy, hz):
+    """The box (lx, ly, lz, hx, hy, hz) grown by bin ``q``'s box in ``bb``."""
+    return (min(lx, bb[6 * q]), min(ly, bb[6 * q + 1]), min(lz, bb[6 * q + 2]),
+            max(hx, bb[6 * q + 3]), max(hy, bb[6 * q + 4]), max(hz, bb[6 * q + 5]))
+
+
 @njit(cache=True)
 def _choose_split(cnt, bb, scale, nb, rarea, rcnt):
     """Cheapest bin boundary over the splittable axes: (axis, k, sum A_i N_i); axis -1 if none.
@@ -339,12 +346,7 @@ def _choose_split(cnt, bb, scale, nb, rarea, rcnt):
         for k in range(nb - 1, 0, -1):
             q = o + k
             n += cnt[q]
-            lx = min(lx, bb[6 * q])
-            ly = min(ly, bb[6 * q + 1])
-            lz = min(lz, bb[6 * q + 2])
-            hx = max(hx, bb[6 * q + 3])
-            hy = max(hy, bb[6 * q + 4])
-            hz = max(hz, bb[6 * q + 5])
+            lx, ly, lz, hx, hy, hz = _grown(bb, q, lx, ly, lz, hx, hy, hz)
             rcnt[k] = n
             rarea[k] = _half_area(lx, ly, lz, hx, hy, hz) if n > 0 else 0.0
         lx = ly = lz = INF
@@ -353,12 +355,7 @@ def _choose_split(cnt, bb, scale, nb, rarea, rcnt):
         for k in range(1, nb):
             q = o + k - 1
             n += cnt[q]
-            lx = min(lx, bb[6 * q])
-            ly = min(ly, bb[6 * q + 1])
-            lz = min(lz, bb[6 * q + 2])
-            hx = max(hx, bb[6 * q + 3])
-            hy = max(hy, bb[6 * q + 4])
-            hz = max(hz, bb[6 * q + 5])
+            lx, ly, lz, hx, hy, hz = _grown(bb, q, lx, ly, lz, hx, hy, hz)
             if n == 0 or rcnt[k] == 0:
                 continue
             cost = n * _half_area(lx, ly, lz, hx, hy, hz) + rcnt[k] * rarea[k]

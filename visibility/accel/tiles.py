@@ -497,7 +497,8 @@ def cast_scattered_cells(verts, faces, box, zmin, edges, cell_start, cell_faces,
 # above, unchanged, so its results and its speed do not depend on the other methods existing. Measured on
 # a quiet machine, running the default through these (same bits) costs 52% on the bunny at 1280x960
 # (42.7 against 28.0 ms) and 10% on nefertiti at 1920x1080: the second ray copy and the camera-frame
-# vertex loads that ``barycentric_2d`` needs are paid by every method. That is why the loops are twice.
+# vertex loads that ``barycentric_2d`` needs are paid by every method. That is why the loops are twice;
+# every piece the four loops share is one of the inline helpers above.
 # Binning, boxes, pretest, early outs and rays are the same, so the chart compares kernels only.
 
 

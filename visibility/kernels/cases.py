@@ -281,3 +281,13 @@ def coplanar_pairs(rng, n, scale=(1e-2, 1e4)):
     O, d, _ = _ray_through(rng, P, s, normals=normal)
     rel = lambda t: (t[:, 0] - O, t[:, 1] - O, t[:, 2] - O)  # noqa: E731
     return rel(first), rel(second), d
+
+
+def faces_around_origin(rng, n_vertices=60, n_faces=40):
+    """A random triangle soup around the origin (vertices in [-1, 1] x [-3, 3] x [-1, 1], faces of three
+    distinct vertices), so that a camera at the origin looking along y has faces on both sides of its
+    plane, many with a vertex behind it. Returns (vertices (V, 3), faces (F, 3))."""
+    v = rng.uniform(-1, 1, size=(n_vertices, 3))
+    v[:, 1] *= 3.0
+    f = rng.integers(0, n_vertices, size=(n_faces, 3))
+    return v, f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]

@@ -44,10 +44,12 @@ EDGE_BAND = 1e-7
 INF = np.inf
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     """M-T's first half on origin-relative vertices: ``E1 = B - A``, ``E2 = C - A``, ``P = D x E2`` and
-    ``det = E1 . P``. Returns (det, E1, E2, P). Shared by every M-T kernel, so they round alike."""
+    ``det = E1 . P``. Returns (det, E1, E2, P). Shared by every M-T kernel, so they round alike. (Not
+    numba-inlined: its tuples upset the array analysis of the ``prange`` loops that call it; LLVM inlines
+    it all the same.)"""
     e1x, e1y, e1z = bx - ax, by - ay, bz - az
     e2x, e2y, e2z = cx - ax, cy - ay, cz - az
     px = dy * e2z - dz * e2y
@@ -56,7 +58,7 @@ def mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     return e1x * px + e1y * py + e1z * pz, (e1x, e1y, e1z), (e2x, e2y, e2z), (px, py, pz)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def mt_solve(ax, ay, az, dx, dy, dz, inv, e1, e2, p):
     """M-T's second half, Cramer's rule with ``S = -A`` and ``inv = 1 / det``: ``u = (S . P) inv``,
     ``Q = S x E1``, ``v = (D . Q) inv``, ``t = (E2 . Q) inv``. Returns (t, u, v)."""
@@ -70,7 +72,7 @@ def mt_solve(ax, ay, az, dx, dy, dz, inv, e1, e2, p):
     return t, u, v
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def shear(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     """The watertight test's shear (Woop, Benthin and Wald 2013): kz the dominant axis of the direction,
     kx, ky the next two (cyclic), each vertex moved along D onto the plane through the origin normal to
@@ -97,7 +99,7 @@ def shear(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
              c[kx] - sx * c[kz], c[ky] - sy * c[kz]), (a[kz], b[kz], c[kz]), dkz)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def edge_functions(sheared):
     """The unnormalised barycentrics of A, B, C: 2D cross products of the sheared edges' endpoints."""
     a_x, a_y, b_x, b_y, c_x, c_y = sheared
