@@ -469,16 +469,19 @@ def _decide(pb, pid, s, e, box, cb, nb, cnt, bb, have_bins, rarea, rcnt, cmin, s
 
 
 @njit(cache=True)
+def _sah_scratch(nb):
+    """A builder's binned-SAH scratch for ``nb`` bins: bin counts (3 nb) and boxes (18 nb), the right
+    sweep's areas and counts (nb each), and the centroid bins' origin and scale per axis."""
+    return np.empty(3 * nb, np.int64), np.empty(18 * nb), np.empty(nb), np.empty(nb, np.int64), np.empty(3), \
+        np.empty(3)
+
+
+@njit(cache=True)
 def _build_subtree(pb, pid, s0, e0, box0, cb0, base, nbox, nfirst, ncount):
     """Build the subtree over rows s0..e0-1 serially, its root at ``base`` and the other nodes at
     ``base + 1``, ... (at most ``2 (e0 - s0) - 1`` in all). Returns (nodes used, depth of the subtree)."""
     nb = N_BINS
-    cnt = np.empty(3 * nb, np.int64)
-    bb = np.empty(18 * nb)
-    rarea = np.empty(nb)
-    rcnt = np.empty(nb, np.int64)
-    cmin = np.empty(3)
-    scale = np.empty(3)
+    cnt, bb, rarea, rcnt, cmin, scale = _sah_scratch(nb)
     lbox = np.empty(6)
     rbox = np.empty(6)
     lcb = np.empty(6)
@@ -1575,12 +1578,7 @@ class BVH:
         tbox[0] = root_box
         n_top = 1
         nb = N_BINS
-        cnt = np.empty(3 * nb, np.int64)
-        bb = np.empty(18 * nb)
-        rarea = np.empty(nb)
-        rcnt = np.empty(nb, np.int64)
-        cmin = np.empty(3)
-        scale = np.empty(3)
+        cnt, bb, rarea, rcnt, cmin, scale = _sah_scratch(nb)
         tasks = []
         top_depth = 0
         queue = [(0, 0, m, root_cb, 0)]
