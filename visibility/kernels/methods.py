@@ -123,10 +123,10 @@ def moller_trumbore(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back, e
     Returns (t, u, v, det) in the inputs' float type, ``t = inf`` on a miss."""
     zero = like(dx, 0.0)
     one = like(dx, 1.0)
-    det, e1, e2, p = mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
+    det, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz = mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
     if not (abs(det) > eps) or (cull_back and det < zero):
         return like(dx, INF), zero, zero, det
-    t, u, v = mt_solve(ax, ay, az, dx, dy, dz, one / det, e1, e2, p)
+    t, u, v = mt_solve(ax, ay, az, dx, dy, dz, one / det, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz)
     if not (t > zero) or u < zero or v < zero or u + v > one:
         return like(dx, INF), zero, zero, det
     return t, u, v, det
@@ -138,9 +138,8 @@ def watertight_weights(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     (unnormalised barycentrics of A, B, C), their sum (the sign of M-T's ``det``) and ``T = t * det``."""
     zero = like(dx, 0.0)
     one = like(dx, 1.0)
-    sheared, (a_kz, b_kz, c_kz), dkz = shear(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
-    a_x, a_y, b_x, b_y, c_x, c_y = sheared
-    wu, wv, ww = edge_functions(sheared)
+    a_x, a_y, b_x, b_y, c_x, c_y, a_kz, b_kz, c_kz, dkz = shear(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
+    wu, wv, ww = edge_functions(a_x, a_y, b_x, b_y, c_x, c_y)
     if wu == zero or wv == zero or ww == zero:
         # the paper's fallback: an edge function exactly 0 in float is recomputed in double
         # (in float64 this recomputes the same values)
@@ -244,10 +243,10 @@ def moller_trumbore_watertight_f32(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, d
     one = like(dx, 1.0)
     band = like(dx, EDGE_BAND_F32)
     miss = like(dx, INF)
-    det, e1, e2, p = mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
+    det, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz = mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
     if not (det > zero or det < zero) or (cull_back and det < zero):
         return miss, zero, zero
-    t, u, v = mt_solve(ax, ay, az, dx, dy, dz, one / det, e1, e2, p)
+    t, u, v = mt_solve(ax, ay, az, dx, dy, dz, one / det, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz)
     if not (t > zero):
         return miss, zero, zero
     w = one - u - v

@@ -44,39 +44,39 @@ EDGE_BAND = 1e-7
 INF = np.inf
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     """M-T's first half on origin-relative vertices: ``E1 = B - A``, ``E2 = C - A``, ``P = D x E2`` and
-    ``det = E1 . P``. Returns (det, E1, E2, P). Shared by every M-T kernel, so they round alike. (Not
-    numba-inlined: its tuples upset the array analysis of the ``prange`` loops that call it; LLVM inlines
-    it all the same.)"""
+    ``det = E1 . P``. Returns (det, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz). Shared by every M-T kernel,
+    so they round alike. (These helpers take and return flat scalars: nested tuples from an inlined
+    function upset the array analysis of the ``prange`` loops that call them.)"""
     e1x, e1y, e1z = bx - ax, by - ay, bz - az
     e2x, e2y, e2z = cx - ax, cy - ay, cz - az
     px = dy * e2z - dz * e2y
     py = dz * e2x - dx * e2z
     pz = dx * e2y - dy * e2x
-    return e1x * px + e1y * py + e1z * pz, (e1x, e1y, e1z), (e2x, e2y, e2z), (px, py, pz)
+    return e1x * px + e1y * py + e1z * pz, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz
 
 
-@njit(cache=True)
-def mt_solve(ax, ay, az, dx, dy, dz, inv, e1, e2, p):
+@njit(cache=True, inline="always")
+def mt_solve(ax, ay, az, dx, dy, dz, inv, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz):
     """M-T's second half, Cramer's rule with ``S = -A`` and ``inv = 1 / det``: ``u = (S . P) inv``,
     ``Q = S x E1``, ``v = (D . Q) inv``, ``t = (E2 . Q) inv``. Returns (t, u, v)."""
     sx, sy, sz = -ax, -ay, -az
-    u = (sx * p[0] + sy * p[1] + sz * p[2]) * inv
-    qx = sy * e1[2] - sz * e1[1]
-    qy = sz * e1[0] - sx * e1[2]
-    qz = sx * e1[1] - sy * e1[0]
+    u = (sx * px + sy * py + sz * pz) * inv
+    qx = sy * e1z - sz * e1y
+    qy = sz * e1x - sx * e1z
+    qz = sx * e1y - sy * e1x
     v = (dx * qx + dy * qy + dz * qz) * inv
-    t = (e2[0] * qx + e2[1] * qy + e2[2] * qz) * inv
+    t = (e2x * qx + e2y * qy + e2z * qz) * inv
     return t, u, v
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def shear(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     """The watertight test's shear (Woop, Benthin and Wald 2013): kz the dominant axis of the direction,
     kx, ky the next two (cyclic), each vertex moved along D onto the plane through the origin normal to
-    axis kz. Returns ((a_x, a_y, b_x, b_y, c_x, c_y), (a_kz, b_kz, c_kz), d_kz). The axes are not
+    axis kz. Returns (a_x, a_y, b_x, b_y, c_x, c_y, a_kz, b_kz, c_kz, d_kz). The axes are not
     swapped for d_kz < 0: a front face then has negative edge functions, which the callers negate
     (exactly the values a swap would give)."""
     adx, ady, adz = abs(dx), abs(dy), abs(dz)
@@ -95,14 +95,13 @@ def shear(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     dkz = d[kz]
     sx = d[kx] / dkz
     sy = d[ky] / dkz
-    return ((a[kx] - sx * a[kz], a[ky] - sy * a[kz], b[kx] - sx * b[kz], b[ky] - sy * b[kz],
-             c[kx] - sx * c[kz], c[ky] - sy * c[kz]), (a[kz], b[kz], c[kz]), dkz)
+    return (a[kx] - sx * a[kz], a[ky] - sy * a[kz], b[kx] - sx * b[kz], b[ky] - sy * b[kz],
+            c[kx] - sx * c[kz], c[ky] - sy * c[kz], a[kz], b[kz], c[kz], dkz)
 
 
-@njit(cache=True)
-def edge_functions(sheared):
+@njit(cache=True, inline="always")
+def edge_functions(a_x, a_y, b_x, b_y, c_x, c_y):
     """The unnormalised barycentrics of A, B, C: 2D cross products of the sheared edges' endpoints."""
-    a_x, a_y, b_x, b_y, c_x, c_y = sheared
     return c_x * b_y - c_y * b_x, a_x * c_y - a_y * c_x, b_x * a_y - b_y * a_x
 
 
@@ -110,8 +109,8 @@ def edge_functions(sheared):
 def watertight_inside(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     """Woop-Benthin-Wald inside test on origin-relative vertices; returns (inside, w_a, w_b, w_c, det)
     with the unnormalised barycentric weights of A, B, C and their sum ``det`` (sign: M-T's ``det``)."""
-    sheared, _, dkz = shear(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
-    wa, wb, wc = edge_functions(sheared)
+    a_x, a_y, b_x, b_y, c_x, c_y, _, _, _, dkz = shear(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
+    wa, wb, wc = edge_functions(a_x, a_y, b_x, b_y, c_x, c_y)
     if (wa < 0.0 or wb < 0.0 or wc < 0.0) and (wa > 0.0 or wb > 0.0 or wc > 0.0):
         return False, 0.0, 0.0, 0.0, 0.0
     s = wa + wb + wc
@@ -141,12 +140,12 @@ def intersect(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back):
     t, u, v : float64
         Hit distance and barycentrics; ``t = inf`` on a miss.
     """
-    det, e1, e2, p = mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
+    det, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz = mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
     if not (det > 0.0 or det < 0.0):  # zero or NaN: ray in the plane, or a zero-area face
         return INF, 0.0, 0.0
     if cull_back and det < 0.0:
         return INF, 0.0, 0.0
-    t, u, v = mt_solve(ax, ay, az, dx, dy, dz, 1.0 / det, e1, e2, p)
+    t, u, v = mt_solve(ax, ay, az, dx, dy, dz, 1.0 / det, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz)
     if not (t > 0.0):
         return INF, 0.0, 0.0
     w = 1.0 - u - v
