@@ -2,11 +2,18 @@
 
 ``run_batch`` casts every view of a calibration against one scene and writes, in ``out_dir``:
 
-- per view, in ``out_dir/<view>/`` (``visibility.outputs.safe_view_names``): ``mask.png``, ``hits.npz``,
-  ``visible_faces.txt``, ``overlay.png``, then ``done.json`` last;
+- per view, in ``out_dir/<view>/`` (``visibility.outputs.safe_view_names``): the files of the outputs
+  chosen (``visibility.outputs.OUTPUTS``; by default ``mask.png``, ``depth.png``, ``face_id.png``,
+  ``visible_faces.txt``, ``camera.json``), then ``done.json`` last;
 - across views: ``visibility.npz`` (CSR face x view pixel counts, ``scipy.sparse.load_npz`` reads it),
   ``views.json`` (view names in column order), ``best_view.npz`` (per face: best view, its pixel count and
-  viewing angle), ``visible_mesh.ply``, ``unseen_faces.txt``, and ``summary.json``.
+  viewing angle), ``visible_mesh.ply``, ``unseen_faces.txt``, ``coverage.ply`` and ``summary.png``
+  (``visibility.pictures``), and ``summary.json``.
+
+Writing. With ``workers=1`` the files of a view are encoded and written on ``WRITER_THREADS`` background
+threads while the next view is cast (OpenCV's encoders, zlib and file writes release the GIL); at most
+``WRITES_PENDING`` views wait to be written, which bounds the memory held. Pool and Dask workers write their
+views themselves, in turn with their casts (the other processes overlap them).
 
 Scheduling. The scene is built once per process. ``workers=1`` casts in this process (the engine's numba
 kernels already use every core); ``workers=N`` runs a pool of N spawned processes, the mesh sent to each
@@ -23,6 +30,11 @@ looks finished. Across-view files are rebuilt from the per-view files at the end
 Determinism. Every output except the timings in ``done.json`` and ``summary.json`` is a function of the
 inputs alone: a resumed run, a pool run and a Dask run write the same bytes as one uninterrupted run.
 
+Faces between pixel centres (``faces_between_pixels``, ``visibility.between``): each view also lists the
+faces no pixel centre sees but a ray from its centre does, with 0 pixels in ``visible_faces.txt`` and their
+certificates in ``faces_between.csv``. Across views they count as seen by that view while ``min_pixels`` is
+at most 1 (visible, by less than a pixel); ``visibility.npz`` holds pixel counts only.
+
 Viewing angle of face f in view j: the angle between f's normal (right-hand rule on its vertex order) and
 the direction from f's centroid to camera j's centre, in degrees; above 90 when the view sees the back.
 """
@@ -34,7 +46,8 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections import deque
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,15 +55,23 @@ import numpy as np
 
 
 from . import outputs
+from .outputs import DEPTH_SCALE_DEFAULT
 from .kernels.methods import METHODS
 from .mesh import Mesh, load_mesh
 from .scene import BACKFACE_MODES, Scene
 
 #: Bumped whenever a per-view file changes form, so resumed runs never mix old and new files.
-OUTPUT_FORMAT = 1
+OUTPUT_FORMAT = 2
 
-ACROSS_VIEW_FILES = ("visibility.npz", "views.json", "best_view.npz", "visible_mesh.ply", "unseen_faces.txt")
+ACROSS_VIEW_FILES = ("visibility.npz", "views.json", "best_view.npz", "visible_mesh.ply", "unseen_faces.txt",
+                     "coverage.ply", "summary.png")
 SUMMARY_NAME = "summary.json"
+
+#: Background threads writing views' files in a local run: one keeps the writes of a view going while the
+#: next is cast; the encoders of one view are sequential, so more threads would only queue.
+WRITER_THREADS = 1
+#: Views cast and waiting to be written, at most (each holds its hits: ~20 bytes a pixel).
+WRITES_PENDING = 2
 
 
 # ------------------------------------------------------------------------------------------- inputs
@@ -94,19 +115,37 @@ class View:
 
 @dataclass(frozen=True)
 class CastOptions:
-    """What the engine is asked for each view: back faces, ray/triangle method and precision (None: the
-    engine's default, see README "Ray/triangle methods")."""
+    """What is asked for each view: back faces, ray/triangle method and precision (None: the engine's
+    default, see README "Ray/triangle methods"), faces between pixel centres, and the files to write."""
 
     backface: str = "count"
     method: str | None = None
     precision: str | None = None
+    faces_between_pixels: bool = False
+    output: outputs.OutputOptions = outputs.OutputOptions()
 
     def record(self) -> dict:
-        return {"backface": self.backface, "method": self.method, "precision": self.precision}
+        return {"backface": self.backface, "method": self.method, "precision": self.precision,
+                "faces_between_pixels": self.faces_between_pixels, **self.output.record()}
 
 
 @dataclass
 class BatchOptions:
+    """Options of ``run_batch``.
+
+    Attributes
+    ----------
+    outputs : str or tuple of str, optional
+        Per-view outputs (``visibility.outputs.parse_outputs``: a comma list or names); None for the
+        default set (with the overlay when ``images`` is given).
+    depth_scale : float
+        Stored value per unit of depth in ``depth.png``.
+    compress : bool
+        Deflate ``hits.npz`` and ``bary.npz``.
+    faces_between_pixels : bool
+        Also find the faces seen between pixel centres (``visibility.between``).
+    """
+
     backface: str = "count"
     method: str | None = None
     precision: str | None = None
@@ -116,11 +155,24 @@ class BatchOptions:
     workers: int = 1
     dask: str | None = None
     progress: bool = True
+    outputs: object = None
+    depth_scale: float = DEPTH_SCALE_DEFAULT
+    compress: bool = False
+    faces_between_pixels: bool = False
     extra: dict = field(default_factory=dict)  # recorded in summary.json only
 
     @property
+    def output(self) -> outputs.OutputOptions:
+        chosen = self.outputs
+        if chosen is None or isinstance(chosen, str):
+            names = outputs.parse_outputs(chosen, photos=self.images is not None)
+        else:
+            names = outputs.parse_outputs(",".join(chosen), photos=self.images is not None)
+        return outputs.OutputOptions(names, float(self.depth_scale), bool(self.compress))
+
+    @property
     def cast(self) -> CastOptions:
-        return CastOptions(self.backface, self.method, self.precision)
+        return CastOptions(self.backface, self.method, self.precision, self.faces_between_pixels, self.output)
 
 
 def mesh_hash(mesh: Mesh) -> str:
@@ -208,34 +260,87 @@ def _timing_stats(stats: dict) -> tuple[dict, dict]:
     return timings, rest
 
 
-def process_view(scene: Scene, view: View, out_dir, cast: CastOptions) -> dict:
-    """Cast one view, write its files and then its done-marker; return the marker and the face counts."""
+class ViewWriter:
+    """Runs views' write jobs on ``threads`` background threads (none: in the caller, at once), with at most
+    ``pending`` jobs waiting; ``drain`` waits for every job and raises the first job's error."""
+
+    def __init__(self, threads: int = WRITER_THREADS, pending: int = WRITES_PENDING):
+        self._pool = ThreadPoolExecutor(threads, thread_name_prefix="visibility-writer") if threads else None
+        self._pending: deque = deque()
+        self._limit = max(1, pending)
+
+    def submit(self, job) -> None:
+        if self._pool is None:
+            job()
+            return
+        while len(self._pending) >= self._limit:
+            self._pending.popleft().result()
+        self._pending.append(self._pool.submit(job))
+
+    def drain(self) -> None:
+        while self._pending:
+            self._pending.popleft().result()
+
+    def close(self, cancel: bool = False) -> None:
+        if self._pool is not None:
+            if not cancel:
+                self.drain()
+            self._pool.shutdown(wait=True, cancel_futures=cancel)
+
+
+def process_view(scene: Scene, view: View, out_dir, cast: CastOptions, writer: ViewWriter | None = None) -> dict:
+    """Cast one view, then write its files and then its done-marker (on ``writer``'s threads when given,
+    else here); return the marker (its timings without the writing when written in the background), the
+    faces seen with their pixel counts, and a warning."""
     view_dir = Path(out_dir) / view.name
     view_dir.mkdir(parents=True, exist_ok=True)
     outputs.clear_view(view_dir)
     t0 = time.perf_counter()
     hits = scene.cast(view.camera, cast.backface, cast.method, cast.precision)
     t1 = time.perf_counter()
+    between = None
+    if cast.faces_between_pixels:
+        from .between import faces_between_pixels
+
+        between = faces_between_pixels(scene, view.camera, hits, cast.backface)
+    t2 = time.perf_counter()
     photo, warning = None, None
-    if view.photo:
+    if view.photo and "overlay" in cast.output.outputs:
         photo, problem = outputs.load_photo(view.photo, view.camera.width, view.camera.height)
         if problem:
             warning = f"{view.photo}: {problem}; overlay drawn over the shaded render"
-    files = outputs.write_view(view_dir, hits, view.camera, scene.mesh.vertices, scene.mesh.faces, photo)
-    t2 = time.perf_counter()
     engine_timings, engine_stats = _timing_stats(hits.stats)
     done = {
         "format": OUTPUT_FORMAT, "hash": view.hash, "name": view.name, "source_name": view.source_name,
-        "files": files,
         "pixels_hit": int(np.count_nonzero(hits.face_id >= 0)), "visible_faces": int(len(hits.visible_faces)),
+        "faces_between_pixels": None if between is None else int(len(between.face_id)),
         "engine_path": engine_stats.pop("path", None),
         "degenerate_faces_skipped": int(engine_stats.pop("degenerate_faces", scene.mesh.n_degenerate)),
         "photo": os.path.basename(view.photo) if photo is not None else None,
         "engine": engine_stats,
-        "timings": {"cast_s": t1 - t0, "write_s": t2 - t1, "total_s": t2 - t0, "engine": engine_timings},
+        "timings": {"cast_s": t1 - t0, "between_s": t2 - t1, "engine": engine_timings},
     }
-    outputs.write_json_atomic(view_dir / outputs.DONE_NAME, done)
-    return {"done": done, "faces": hits.visible_faces, "counts": hits.pixel_count, "warning": warning}
+    vertices, faces = scene.mesh.vertices, scene.mesh.faces
+
+    def write():
+        t3 = time.perf_counter()
+        files = outputs.write_view(view_dir, hits, view.camera, vertices, faces, photo, cast.output, between,
+                                   view.name)
+        done["files"] = files
+        done["timings"]["write_s"] = time.perf_counter() - t3
+        outputs.write_json_atomic(view_dir / outputs.DONE_NAME, done)
+
+    if writer is None:
+        write()
+    else:
+        writer.submit(write)
+    faces_seen, counts = hits.visible_faces, hits.pixel_count
+    if between is not None and len(between.face_id):
+        faces_seen = np.concatenate([faces_seen, between.face_id])
+        counts = np.concatenate([counts, np.zeros(len(between.face_id), np.int64)])
+        order = np.argsort(faces_seen, kind="stable")
+        faces_seen, counts = faces_seen[order], counts[order]
+    return {"done": done, "faces": faces_seen, "counts": counts, "warning": warning}
 
 
 def finished_view(out_dir, view: View) -> dict | None:
@@ -249,12 +354,10 @@ def finished_view(out_dir, view: View) -> dict | None:
 
 
 def view_face_counts(out_dir, view: View, n_faces: int) -> tuple[np.ndarray, np.ndarray]:
-    """Visible faces and their pixel counts of a finished view, from its ``hits.npz``."""
-    with np.load(Path(out_dir) / view.name / "hits.npz") as z:
-        fid = z["face_id"].ravel()
-    counts = np.bincount(fid[fid >= 0], minlength=n_faces)
-    faces = np.flatnonzero(counts)
-    return faces.astype(np.int64), counts[faces].astype(np.int64)
+    """Visible faces of a finished view and their pixel counts (0: seen between pixel centres only), from
+    its ``visible_faces.txt``."""
+    faces, counts = outputs.read_visible_faces(Path(out_dir) / view.name / outputs.OUTPUTS["visible_faces"])
+    return faces, counts
 
 
 # ------------------------------------------------------------------------------------ process pool
@@ -363,8 +466,14 @@ def _run_views(scene: Scene, mesh_sha: str, todo: list[View], out_dir: Path, opt
                     fut.cancel()
                 raise
     else:
-        for v in todo:
-            take(v, process_view(scene, v, out_dir, opts.cast))
+        writer = ViewWriter()
+        try:
+            for v in todo:
+                take(v, process_view(scene, v, out_dir, opts.cast, writer))
+        except BaseException:
+            writer.close(cancel=True)
+            raise
+        writer.close()
     return results
 
 
@@ -385,39 +494,40 @@ def viewing_angles_deg(vertices: np.ndarray, faces: np.ndarray, face_idx: np.nda
 
 def across_views(mesh: Mesh, views: list[View], columns: list, min_pixels: int = 1,
                  max_angle_deg: float = 180.0) -> dict:
-    """The face x view matrix and per-face best views.
+    """The face x view matrix, per-face best views and the number of views that see each face.
 
     Parameters
     ----------
     columns : list of (faces (k,) int, counts (k,) int)
-        Per view, in ``views`` order: the faces it sees (ascending) and their pixel counts.
+        Per view, in ``views`` order: the faces it sees (ascending) and their pixel counts; a count of 0
+        is a face seen between pixel centres only (``visibility.between``).
     min_pixels, max_angle_deg
-        A view counts as seeing a face only with at least ``min_pixels`` pixels of it and a viewing angle of
-        at most ``max_angle_deg``; these thresholds apply to the best view, ``visible_mesh.ply`` and
-        ``unseen_faces.txt``, not to the matrix, which holds every count.
+        A view counts as seeing a face only with at least ``min_pixels`` pixels of it (a face seen between
+        pixel centres passes while ``min_pixels`` is at most 1) and a viewing angle of at most
+        ``max_angle_deg``; these thresholds apply to the best view, the view counts, ``visible_mesh.ply`` and
+        ``unseen_faces.txt``, not to the matrix, which holds every pixel count.
 
     Returns
     -------
     dict
         ``matrix`` (F, V) CSR int32, ``best_view`` (F,) int32 (-1 when none), ``best_pixels`` (F,) int32,
-        ``best_angle_deg`` (F,) float32 (NaN when none), ``seen`` (F,) bool.
+        ``best_angle_deg`` (F,) float32 (NaN when none), ``seen`` (F,) bool, ``views_seeing`` (F,) int32.
     """
     import scipy.sparse as sp
 
     F, V = mesh.n_faces, len(views)
-    rows = np.concatenate([np.zeros(0, np.int64)] + [c[0] for c in columns]).astype(np.int64)
-    cols = np.repeat(np.arange(V, dtype=np.int64), [len(c[0]) for c in columns]) if columns \
+    row = np.concatenate([np.zeros(0, np.int64)] + [np.asarray(c[0], np.int64) for c in columns])
+    col = np.repeat(np.arange(V, dtype=np.int64), [len(c[0]) for c in columns]) if columns \
         else np.zeros(0, np.int64)
-    data = np.concatenate([np.zeros(0, np.int32)] + [c[1] for c in columns]).astype(np.int32)
-    matrix = sp.csr_matrix((data, (rows, cols)), shape=(F, V), dtype=np.int32)
+    count = np.concatenate([np.zeros(0, np.int32)] + [np.asarray(c[1], np.int32) for c in columns])
+    px = count > 0
+    matrix = sp.csr_matrix((count[px], (row[px], col[px])), shape=(F, V), dtype=np.int32)
     matrix.sort_indices()
-    row = np.repeat(np.arange(F, dtype=np.int64), np.diff(matrix.indptr))
-    col = matrix.indices.astype(np.int64)
-    count = matrix.data
     centers = np.array([v.camera.center for v in views]).reshape(-1, 3)
     angle = viewing_angles_deg(mesh.vertices, mesh.faces, row, centers[col]) if len(row) else np.zeros(0)
-    ok = (count >= min_pixels) & (angle <= max_angle_deg)
+    ok = ((count >= min_pixels) | ((count == 0) & (min_pixels <= 1))) & (angle <= max_angle_deg)
     r, c, n, a = row[ok], col[ok], count[ok], angle[ok]
+    views_seeing = np.bincount(r, minlength=F).astype(np.int32)
     order = np.lexsort((c, a, -n.astype(np.int64), r))  # by face, most pixels, smallest angle, first view
     r, c, n, a = r[order], c[order], n[order], a[order]
     first = np.ones(len(r), bool)
@@ -429,7 +539,7 @@ def across_views(mesh: Mesh, views: list[View], columns: list, min_pixels: int =
     best_pixels[r[first]] = n[first]
     best_angle[r[first]] = a[first]
     return {"matrix": matrix, "best_view": best_view, "best_pixels": best_pixels, "best_angle_deg": best_angle,
-            "seen": best_view >= 0}
+            "seen": best_view >= 0, "views_seeing": views_seeing}
 
 
 def visible_mesh_ply(mesh: Mesh, seen: np.ndarray) -> bytes:
@@ -451,7 +561,8 @@ def visible_mesh_ply(mesh: Mesh, seen: np.ndarray) -> bytes:
     return header.encode("ascii") + vertex.tobytes() + face.tobytes()
 
 
-def write_across_views(out_dir: Path, mesh: Mesh, views: list[View], result: dict) -> None:
+def write_across_views(out_dir: Path, mesh: Mesh, views: list[View], result: dict, coverage) -> None:
+    """The across-view files; ``coverage`` (V,) float is the share of each view's pixels that hit."""
     outputs.write_bytes_atomic(out_dir / "visibility.npz", outputs.sparse_npz_bytes(result["matrix"]))
     outputs.write_text_atomic(out_dir / "views.json", json.dumps([v.name for v in views], indent=1) + "\n")
     outputs.write_bytes_atomic(out_dir / "best_view.npz", outputs.npz_bytes({
@@ -459,6 +570,11 @@ def write_across_views(out_dir: Path, mesh: Mesh, views: list[View], result: dic
     outputs.write_bytes_atomic(out_dir / "visible_mesh.ply", visible_mesh_ply(mesh, result["seen"]))
     outputs.write_text_atomic(out_dir / "unseen_faces.txt",
                               "".join(f"{i}\n" for i in np.flatnonzero(~result["seen"])))
+    from . import pictures
+
+    outputs.write_bytes_atomic(out_dir / "coverage.ply", pictures.coverage_ply(mesh, result["views_seeing"]))
+    outputs.write_bytes_atomic(out_dir / "summary.png", pictures.summary_png(
+        [v.name for v in views], coverage, result["views_seeing"], len(views)))
 
 
 # ------------------------------------------------------------------------------------------ the batch
@@ -490,6 +606,12 @@ def run_batch(mesh, cameras, out_dir, options: BatchOptions | None = None, selec
         raise BatchError(f"precision must be float32 or float64, got {opts.precision!r}")
     if opts.workers < 1:
         raise BatchError(f"workers must be >= 1, got {opts.workers}")
+    if not (np.isfinite(opts.depth_scale) and opts.depth_scale > 0):
+        raise BatchError(f"depth scale must be a positive number, got {opts.depth_scale!r}")
+    try:
+        cast_options = opts.cast
+    except outputs.OutputError as exc:
+        raise BatchError(str(exc)) from None
     t_start = time.perf_counter()
     mesh = load_mesh(mesh)
     out_dir = Path(out_dir)
@@ -500,7 +622,7 @@ def run_batch(mesh, cameras, out_dir, options: BatchOptions | None = None, selec
     sha = mesh_hash(mesh)
     views = make_views(cameras, select, opts.images)
     for v in views:
-        v.hash = view_hash(sha, v, opts.cast)
+        v.hash = view_hash(sha, v, cast_options)
 
     dones: dict = {}
     for v in views:
@@ -528,13 +650,15 @@ def run_batch(mesh, cameras, out_dir, options: BatchOptions | None = None, selec
             faces, counts = view_face_counts(out_dir, v, mesh.n_faces)
             resumed = True
         columns.append((np.asarray(faces), np.asarray(counts)))
-        entry = {k: done[k] for k in ("name", "source_name", "hash", "pixels_hit", "visible_faces", "engine_path",
-                                      "degenerate_faces_skipped", "photo", "engine", "timings")}
+        entry = {k: done[k] for k in ("name", "source_name", "hash", "pixels_hit", "visible_faces",
+                                      "faces_between_pixels", "engine_path", "degenerate_faces_skipped", "photo",
+                                      "engine", "timings")}
         entry.update(column=v.index, width=v.camera.width, height=v.camera.height, resumed=resumed)
         entries.append(entry)
 
     result = across_views(mesh, views, columns, opts.min_pixels, opts.max_angle_deg)
-    write_across_views(out_dir, mesh, views, result)
+    coverage = [e["pixels_hit"] / (v.camera.width * v.camera.height) for e, v in zip(entries, views)]
+    write_across_views(out_dir, mesh, views, result, coverage)
     t_end = time.perf_counter()
 
     summary = {
@@ -542,13 +666,14 @@ def run_batch(mesh, cameras, out_dir, options: BatchOptions | None = None, selec
         "mesh": {"source": mesh_source or mesh.source, "sha256": sha, "faces": mesh.n_faces,
                  "vertices": int(len(mesh.vertices)), "degenerate_faces": mesh.n_degenerate},
         "calibration": {"source": calib_source, "cameras": len(cameras)},
-        "options": {**opts.cast.record(), "images": opts.images, "min_pixels": opts.min_pixels,
+        "options": {**cast_options.record(), "images": opts.images, "min_pixels": opts.min_pixels,
                     "max_angle_deg": opts.max_angle_deg, **opts.extra},
         "views": entries,
         "across_views": {
             "views": len(views), "faces": mesh.n_faces, "faces_seen": int(result["seen"].sum()),
             "faces_unseen": int((~result["seen"]).sum()), "matrix_nonzeros": int(result["matrix"].nnz),
             "faces_hit_by_any_view": int(np.count_nonzero(np.diff(result["matrix"].indptr))),
+            "faces_seen_only_between_pixels": int(np.count_nonzero(result["seen"] & (result["best_pixels"] == 0))),
         },
         "run": {"workers": opts.workers, "dask": opts.dask, "views_computed": len(results),
                 "views_resumed": len(dones), "views_s": t_views - t_start, "across_views_s": t_end - t_views,

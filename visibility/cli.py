@@ -69,6 +69,22 @@ def _scale(text: str) -> float:
     return value
 
 
+def _depth_scale(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def _output_names() -> tuple:
+    from .outputs import OUTPUTS
+
+    return tuple(OUTPUTS)
+
+
 def _dask_address(text: str) -> str:
     if text.startswith("local:"):
         n = text.split(":", 1)[1]
@@ -118,6 +134,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a view sees a face with at least this many pixels of it (default 1)")
     run.add_argument("--max-angle", type=_angle, default=180.0, metavar="DEG",
                      help="a view sees a face at most this far from frontal, in degrees (default 180)")
+    run.add_argument("--outputs", metavar="LIST",
+                     help="per-view files, a comma list of: default, all, " + ", ".join(_output_names()) +
+                     " (default: mask, depth, face_id, visible_faces, camera, and overlay with --images; "
+                     "visible_faces and camera are always written; see README \"Outputs of visibility run\")")
+    run.add_argument("--depth-scale", type=_depth_scale, default=None, metavar="S",
+                     help="depth.png holds round(depth * S), 0 for no hit or out of [1, 65535] "
+                     "(default 1000: millimetres for a mesh in metres)")
+    run.add_argument("--compress", action="store_true", help="deflate hits.npz and bary.npz")
+    run.add_argument("--faces-between-pixels", action="store_true",
+                     help="also find the faces visible between pixel centres (rays through points on each "
+                     "face; each added face has a certificate in faces_between.csv)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_reader_arguments(run, images=False)
     run.set_defaults(func=cmd_run)
@@ -208,11 +235,18 @@ class FileError(Exception):
 
 def cmd_run(args) -> int:
     from .batch import BatchError, BatchOptions, run_batch
+    from .outputs import DEPTH_SCALE_DEFAULT, OutputError, parse_outputs
 
+    try:  # before anything is read: a bad list is a usage error, whatever the inputs
+        parse_outputs(args.outputs, photos=args.images is not None)
+    except OutputError as exc:
+        raise UsageError(str(exc)) from None
+    depth_scale = DEPTH_SCALE_DEFAULT if args.depth_scale is None else args.depth_scale
     cameras, calib_source, mesh, mesh_source = _load_inputs(args)
-    opts = BatchOptions(backface=args.backface, method=args.method, precision=args.precision, images=args.images, min_pixels=args.min_pixels,
-                        max_angle_deg=args.max_angle, workers=args.workers, dask=args.dask,
-                        progress=not args.quiet,
+    opts = BatchOptions(backface=args.backface, method=args.method, precision=args.precision, images=args.images,
+                        min_pixels=args.min_pixels, max_angle_deg=args.max_angle, workers=args.workers,
+                        dask=args.dask, progress=not args.quiet, outputs=args.outputs, depth_scale=depth_scale,
+                        compress=args.compress, faces_between_pixels=args.faces_between_pixels,
                         extra={"scale": args.scale, "poses": args.poses, "look_at": args.look_at})
     try:
         summary = run_batch(mesh, cameras, args.out, opts, select=args.views, mesh_source=mesh_source,

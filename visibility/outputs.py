@@ -1,4 +1,18 @@
-"""Per-view and across-view output files: masks, npz, face lists, overlays; safe names; atomic writes.
+"""Per-view and across-view output files: what each holds and how it is encoded; safe names; atomic writes.
+
+The per-view files are chosen by name (``OUTPUTS``, the CLI's ``--outputs``); ``encode_view`` turns one
+view's hits into the bytes of each, ``write_files`` writes them. Conventions of the encodings:
+
+- ``depth.png``: 16-bit, ``value = round(depth * depth_scale)`` (``DEPTH_SCALE_DEFAULT`` = 1000: millimetres
+  for a mesh in metres), 0 where nothing is hit. A hit whose value falls outside [1, 65535] (nearer than
+  0.5 / scale, or farther than 65535.5 / scale) is written as 0 as well, so that 0 always means "no valid
+  depth" and no stored value is ever wrong; the sidecar counts those pixels (``out_of_range_pixels``).
+- ``face_id.png``: lossless RGB, ``value = face_id + 1`` (0 where nothing is hit), ``value = (R * base + G)
+  * base + B`` with ``base = 256`` (8 bits a channel) for meshes of fewer than 2^24 - 1 faces, else 65536
+  (16 bits a channel); ``decode_face_id_rgb`` inverts it.
+- depth as float32 (``depth.tiff``, ``depth.exr``, ``depth.npy``): the engine's depth map as it is. Its kind
+  (``Hits.stats["depth_kind"]``: ``"z"`` along the optical axis, or ``"ray_distance"`` for cameras that see
+  past 90 degrees) is written in ``camera.json`` and in ``hits.npz``.
 
 Every file is written to a temporary name in its own directory (``.<name>.tmp-<pid>``) and renamed over
 the final name with ``os.replace``, so an interrupted run leaves either the old file, the new file, or a
@@ -16,14 +30,48 @@ import json
 import os
 import re
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-#: Files of one view, in the order they are written; ``DONE_NAME`` is written last and only then.
-VIEW_FILES = ("mask.png", "hits.npz", "visible_faces.txt", "overlay.png")
+#: The per-view outputs by name (``--outputs``), each with its file.
+OUTPUTS = {
+    "mask": "mask.png",
+    "depth": "depth.png",
+    "depth_tiff": "depth.tiff",
+    "depth_exr": "depth.exr",
+    "depth_npy": "depth.npy",
+    "face_id": "face_id.png",
+    "face_id_tiff": "face_id.tiff",
+    "visible_faces": "visible_faces.txt",
+    "overlay": "overlay.jpg",
+    "bary": "bary.npz",
+    "hits": "hits.npz",
+    "camera": "camera.json",
+}
+#: What a run writes unless told otherwise (``overlay`` joins them when photos are given).
+DEFAULT_OUTPUTS = ("mask", "depth", "face_id", "visible_faces", "camera")
+#: Written whatever ``--outputs`` says: the across-view files and resume read the face counts of
+#: ``visible_faces.txt``, and ``camera.json`` makes each folder describe itself.
+ALWAYS_OUTPUTS = ("visible_faces", "camera")
+#: Written with ``faces_between_pixels``: the faces seen only between pixel centres and their certificates.
+FACES_BETWEEN_NAME = "faces_between.csv"
+#: Written last in a view's folder, and only then; lists every other file of the view with its size.
 DONE_NAME = "done.json"
+
+#: 16-bit depth: stored value per unit of depth (1000: millimetres for a mesh in metres).
+DEPTH_SCALE_DEFAULT = 1000.0
+#: The largest value a 16-bit PNG holds.
+UINT16_MAX = 65535
+#: Face-id PNGs hold ``face_id + 1`` in three channels: 8 bits each below this many faces, else 16 bits.
+FACE_ID_RGB8_LIMIT = 2**24 - 1
+#: zlib level of the PNGs: level 1 writes the smooth depth and face-id images ~10x smaller than OpenCV's
+#: default (RLE only) at the same speed; higher levels cost 1.5-2x the time for ~2x smaller files.
+PNG_COMPRESSION = 1
+#: JPEG quality of ``overlay.jpg``: a picture to look at, a tenth of the PNG of the same photo.
+OVERLAY_JPEG_QUALITY = 90
 
 #: Zip entry time of every archive written here (the earliest a zip can store): fixed so bytes repeat.
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
@@ -33,9 +81,14 @@ _TMP_RE = re.compile(r"^\..+\.tmp-\d+$")
 #: Image extensions dropped from the last component of a view name.
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".exr", ".webp", ".ppm", ".pgm", ".jxl")
 
-#: Opacity of the face colours in ``overlay.png``, over a photo and over the shaded render.
-OVERLAY_ALPHA_PHOTO = 0.45
+#: Opacity of the face colours in the overlay, over a photo and over the shaded render.
+OVERLAY_ALPHA_PHOTO = 0.6
 OVERLAY_ALPHA_SHADED = 0.55
+#: Over a photo, hit pixels show the photo's luma dimmed to this share beneath the colours: a grey base
+#: adds no hue, so the colours read as the faces' whatever the photo's own colours are.
+OVERLAY_PHOTO_LUMA = 0.7
+#: Pixels on a boundary between two faces (or a face and the background) are darkened to this share.
+OVERLAY_EDGE_SHADE = 0.35
 
 #: Grey of the shaded render where nothing is hit (BGR).
 BACKGROUND_BGR = (40, 40, 40)
@@ -66,6 +119,12 @@ def write_text_atomic(path, text: str) -> None:
 def write_json_atomic(path, obj) -> None:
     """JSON with sorted keys and a final newline, atomically."""
     write_text_atomic(path, json.dumps(obj, indent=1, sort_keys=True, allow_nan=False) + "\n")
+
+
+def compact_json(obj) -> str:
+    """JSON with sorted keys, one key a line, and every list of numbers on one line (matrix rows)."""
+    text = json.dumps(obj, indent=1, sort_keys=True, allow_nan=False)
+    return re.sub(r"\[\s*([-+0-9.eE,\s]*?)\s*\]", lambda m: "[" + " ".join(m.group(1).split()) + "]", text) + "\n"
 
 
 def remove_stale_temporaries(directory) -> int:
@@ -219,14 +278,35 @@ def shaded_render(hits, camera, vertices: np.ndarray, faces: np.ndarray) -> np.n
     return img
 
 
-def overlay_image(hits, base_bgr: np.ndarray, alpha: float) -> np.ndarray:
-    """Face colours blended over ``base_bgr`` (H, W, 3) uint8 where a face is hit."""
+def face_boundaries(face_id: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels whose right or lower neighbour shows another face (or the background)."""
+    edge = np.zeros(face_id.shape, bool)
+    edge[:, :-1] |= face_id[:, :-1] != face_id[:, 1:]
+    edge[:-1, :] |= face_id[:-1, :] != face_id[1:, :]
+    return edge
+
+
+def overlay_image(hits, base_bgr: np.ndarray, alpha: float, photo: bool = False) -> np.ndarray:
+    """Face colours blended over ``base_bgr`` (H, W, 3) uint8 where a face is hit; elsewhere the base as it is.
+
+    Over a photo (``photo=True``) the colours go over the photo's luma dimmed to ``OVERLAY_PHOTO_LUMA``:
+    the base then adds grey only, so every hit pixel's hue is its face's (its chroma is ``alpha`` times
+    the face colour's). Face boundaries are darkened to ``OVERLAY_EDGE_SHADE`` in both cases, so that
+    neighbouring faces of similar colours stay apart.
+    """
     out = base_bgr.copy()
     hit = hits.face_id >= 0
-    if hit.any():
-        col = face_colors_bgr(hits.face_id[hit]).astype(np.float32)
-        out[hit] = np.clip((1 - alpha) * base_bgr[hit].astype(np.float32) + alpha * col + 0.5, 0, 255
-                           ).astype(np.uint8)
+    if not hit.any():
+        return out
+    base = base_bgr[hit].astype(np.float32)
+    if photo:
+        luma = base @ np.array([0.114, 0.587, 0.299], np.float32)  # BGR weights of ITU-R BT.601
+        base = np.repeat((OVERLAY_PHOTO_LUMA * luma)[:, None], 3, axis=1)
+    col = face_colors_bgr(hits.face_id[hit]).astype(np.float32)
+    blend = (1 - alpha) * base + alpha * col
+    edge = face_boundaries(hits.face_id)[hit]
+    blend[edge] *= OVERLAY_EDGE_SHADE
+    out[hit] = np.clip(blend + 0.5, 0, 255).astype(np.uint8)
     return out
 
 
@@ -269,47 +349,278 @@ def find_photo(images_dir, view_name: str | None) -> Path | None:
 
 
 # ------------------------------------------------------------------------------------------ per view
-def png_bytes(image: np.ndarray) -> bytes:
-    ok, buf = cv2.imencode(".png", image)
+class OutputError(ValueError):
+    """An output that cannot be written as asked (an unknown name, a codec this OpenCV build lacks)."""
+
+
+def parse_outputs(text: str | None, photos: bool = False) -> tuple[str, ...]:
+    """The outputs a comma list names, ``ALWAYS_OUTPUTS`` added, in ``OUTPUTS`` order.
+
+    ``None`` gives ``DEFAULT_OUTPUTS``, with ``overlay`` when ``photos``; ``all`` every output; the
+    list may start with ``default,`` to add to the default set.
+
+    Raises
+    ------
+    OutputError
+        An unknown name (the message lists the known ones), or ``depth_exr`` without an EXR codec.
+    """
+    names: set[str] = set()
+    items = ["default"] if text is None else [x.strip() for x in text.split(",") if x.strip()]
+    if not items:
+        raise OutputError("--outputs names no output")
+    for item in items:
+        if item == "default":
+            names.update(DEFAULT_OUTPUTS + (("overlay",) if photos else ()))
+        elif item == "all":
+            names.update(n for n in OUTPUTS if n != "depth_exr" or exr_available())
+        elif item in OUTPUTS:
+            names.add(item)
+        else:
+            raise OutputError(f"unknown output {item!r} (outputs: default, all, {', '.join(OUTPUTS)})")
+    if "depth_exr" in names and not exr_available():
+        raise OutputError(f"depth_exr: this OpenCV build ({cv2.__version__}) has no OpenEXR codec; "
+                          "use depth_tiff or depth_npy for float32 depth")
+    names.update(ALWAYS_OUTPUTS)
+    return tuple(n for n in OUTPUTS if n in names)
+
+
+def exr_available() -> bool:
+    """Whether OpenCV can write EXR here. OpenCV keeps its OpenEXR codec off unless the environment has
+    ``OPENCV_IO_ENABLE_OPENEXR`` (read when the codec is first used), so it is set for this process first;
+    some builds (the opencv-python 5.x wheels) have no codec at all."""
+    os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
+    return bool(cv2.haveImageWriter("depth.exr"))
+
+
+def _encode(ext: str, image: np.ndarray, params=()) -> bytes:
+    ok, buf = cv2.imencode(ext, image, list(params))
     if not ok:
-        raise RuntimeError("PNG encoding failed")
+        raise RuntimeError(f"{ext} encoding failed")
     return buf.tobytes()
 
 
-def write_view(view_dir, hits, camera, vertices, faces, photo: np.ndarray | None = None) -> dict:
-    """Write the per-view files of ``hits`` into ``view_dir`` (which must exist), each atomically.
+def png_bytes(image: np.ndarray) -> bytes:
+    return _encode(".png", image, (cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION))
 
-    Files: ``mask.png`` (uint8, 255 where a face is hit), ``hits.npz`` (``face_id`` (H, W) int32,
-    ``depth`` (H, W) float32, ``bary`` (H, W, 2) float32), ``visible_faces.txt`` (one face index per
-    line, ascending), ``overlay.png`` (face colours over ``photo`` when given, else over a shaded render).
+
+def depth_kind(hits) -> str:
+    """What the depth map holds: ``"z"`` (along the optical axis) or ``"ray_distance"``; a missing key
+    means ``"z"``."""
+    return str(hits.stats.get("depth_kind", "z"))
+
+
+def depth_png_values(depth: np.ndarray, scale: float) -> tuple[np.ndarray, int]:
+    """(H, W) uint16 of ``round(depth * scale)``, 0 where nothing is hit or the value is outside [1, 65535].
+
+    Returns
+    -------
+    values : (H, W) uint16
+    out_of_range : int
+        Hit pixels (depth > 0) written as 0 because their value is outside [1, 65535].
+    """
+    scaled = np.rint(depth.astype(np.float64) * scale)
+    hit = depth > 0
+    ok = hit & (scaled >= 1) & (scaled <= UINT16_MAX)
+    return np.where(ok, scaled, 0).astype(np.uint16), int(np.count_nonzero(hit & ~ok))
+
+
+def face_id_rgb(face_id: np.ndarray, n_faces: int) -> np.ndarray:
+    """(H, W, 3) BGR image (OpenCV's channel order) of ``face_id + 1``: uint8 channels when ``n_faces`` is
+    below ``FACE_ID_RGB8_LIMIT``, else uint16. ``decode_face_id_rgb`` inverts it."""
+    bits = 8 if n_faces < FACE_ID_RGB8_LIMIT else 16
+    value = face_id.astype(np.int64) + 1
+    mask = (1 << bits) - 1
+    dtype = np.uint8 if bits == 8 else np.uint16
+    return np.stack([value & mask, (value >> bits) & mask, (value >> (2 * bits)) & mask], axis=-1).astype(dtype)
+
+
+def decode_face_id_rgb(image_rgb: np.ndarray) -> np.ndarray:
+    """(H, W) int64 face ids (-1: no hit) of a ``face_id.png`` read as **RGB** (PIL, imageio; OpenCV's
+    ``imread`` gives BGR: reverse its last axis first). ``face_id = (R * base + G) * base + B - 1``,
+    ``base = 256`` for 8-bit images, 65536 for 16-bit ones."""
+    base = 256 if image_rgb.dtype == np.uint8 else 65536
+    c = image_rgb.astype(np.int64)
+    return (c[..., 0] * base + c[..., 1]) * base + c[..., 2] - 1
+
+
+def visible_faces_text(faces: np.ndarray, counts: np.ndarray, between=None) -> str:
+    """``visible_faces.txt``: one ``face_id pixels`` line per visible face, ascending; a face seen only
+    between pixel centres (``between``, a ``FacesBetween``) has 0 pixels."""
+    faces = np.asarray(faces, np.int64)
+    counts = np.asarray(counts, np.int64)
+    if between is not None and len(between.face_id):
+        faces = np.concatenate([faces, between.face_id])
+        counts = np.concatenate([counts, np.zeros(len(between.face_id), np.int64)])
+        order = np.argsort(faces, kind="stable")
+        faces, counts = faces[order], counts[order]
+    return "".join(f"{f} {c}\n" for f, c in zip(faces.tolist(), counts.tolist()))
+
+
+def read_visible_faces(path) -> tuple[np.ndarray, np.ndarray]:
+    """(faces (k,) int64, pixels (k,) int64) of a ``visible_faces.txt``."""
+    numbers = np.array(Path(path).read_text().split(), dtype=np.int64)
+    if numbers.size % 2:
+        raise ValueError(f"{path}: expected 'face_id pixels' lines")
+    return numbers[0::2].copy(), numbers[1::2].copy()
+
+
+def faces_between_text(between) -> str:
+    """``faces_between.csv``: per face seen only between pixel centres, its certificate (the world point
+    where a ray from the camera centre first hits it) and where that point lands in the image."""
+    lines = ["face_id,x,y,z,u,v\n"]
+    for f, p, uv in zip(between.face_id.tolist(), between.point.tolist(), between.pixel.tolist()):
+        lines.append(f"{f},{p[0]!r},{p[1]!r},{p[2]!r},{uv[0]!r},{uv[1]!r}\n")
+    return "".join(lines)
+
+
+def camera_sidecar(camera, hits, view_name: str | None, outputs: tuple, depth_scale: float,
+                   n_faces: int, depth_out_of_range: int | None) -> dict:
+    """``camera.json``: the view's camera exactly (floats through ``repr``) and how its files encode."""
+    K = camera.K
+    doc = {
+        "name": view_name, "source_name": camera.name, "model": camera.model,
+        "width": camera.width, "height": camera.height,
+        "K": K.tolist(), "dist": camera.dist.tolist(), "R": camera.R.tolist(), "t": camera.t.tolist(),
+        "fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2]),
+        "center": camera.center.tolist(),
+        "conventions": "OpenCV camera axes (x right, y down, z forward); X_cam = R @ X_world + t; pixel (0, 0) "
+                       "is the centre of the top-left pixel",
+        "depth": {"kind": depth_kind(hits), "no_hit": 0.0},
+        "pixels_hit": int(np.count_nonzero(hits.face_id >= 0)),
+    }
+    if "depth" in outputs:
+        doc["depth"]["png"] = {"file": OUTPUTS["depth"], "scale": depth_scale, "decode": "depth = value / scale",
+                               "zero": "no hit, or a depth outside [1, 65535] / scale",
+                               "out_of_range_pixels": depth_out_of_range}
+    if "face_id" in outputs:
+        bits = 8 if n_faces < FACE_ID_RGB8_LIMIT else 16
+        doc["face_id"] = {"png": {"file": OUTPUTS["face_id"], "bits_per_channel": bits,
+                                  "decode": f"face_id = (R * {1 << bits} + G) * {1 << bits} + B - 1",
+                                  "no_hit": -1}}
+    return doc
+
+
+@dataclass(frozen=True)
+class OutputOptions:
+    """Which per-view files to write and how (see ``OUTPUTS``).
+
+    Attributes
+    ----------
+    outputs : tuple of str
+        Names of ``OUTPUTS`` (``parse_outputs``).
+    depth_scale : float
+        Stored value per unit of depth in ``depth.png``.
+    compress : bool
+        Deflate ``hits.npz`` and ``bary.npz``.
+    """
+
+    outputs: tuple = tuple(n for n in OUTPUTS if n in DEFAULT_OUTPUTS)
+    depth_scale: float = DEPTH_SCALE_DEFAULT
+    compress: bool = False
+
+    def record(self) -> dict:
+        return {"outputs": list(self.outputs), "depth_scale": self.depth_scale, "compress": self.compress}
+
+
+def encode_view(hits, camera, vertices, faces, options: OutputOptions = OutputOptions(), photo=None,
+                between=None, view_name: str | None = None) -> dict:
+    """The bytes of each per-view file ``options`` asks for (file name to bytes, in ``OUTPUTS`` order).
+
+    Parameters
+    ----------
+    hits : Hits
+    camera : calib.Camera
+    vertices : (V, 3) float64
+    faces : (F, 3) int32
+    options : OutputOptions
+    photo : (H, W, 3) uint8, optional
+        The view's photo, for the overlay (a shaded render of the hits otherwise).
+    between : FacesBetween, optional
+        Faces seen only between pixel centres (``visibility.between``): listed in ``visible_faces.txt``
+        with 0 pixels, their certificates in ``faces_between.csv``.
+    view_name : str, optional
+        Recorded in ``camera.json``.
+    """
+    wanted = set(options.outputs)
+    out: dict = {}
+    depth_out_of_range = None
+    for name in OUTPUTS:
+        if name not in wanted:
+            continue
+        file = OUTPUTS[name]
+        if name == "mask":
+            out[file] = png_bytes(np.where(hits.face_id >= 0, 255, 0).astype(np.uint8))
+        elif name == "depth":
+            values, depth_out_of_range = depth_png_values(hits.depth, options.depth_scale)
+            out[file] = png_bytes(values)
+        elif name == "depth_tiff":
+            out[file] = _encode(".tiff", np.ascontiguousarray(hits.depth, np.float32))
+        elif name == "depth_exr":
+            exr_available()
+            out[file] = _encode(".exr", np.ascontiguousarray(hits.depth, np.float32),
+                                (cv2.IMWRITE_EXR_TYPE, cv2.IMWRITE_EXR_TYPE_FLOAT))
+        elif name == "depth_npy":
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.ascontiguousarray(hits.depth, np.float32), allow_pickle=False)
+            out[file] = buf.getvalue()
+        elif name == "face_id":
+            out[file] = png_bytes(face_id_rgb(hits.face_id, len(faces)))
+        elif name == "face_id_tiff":
+            out[file] = _encode(".tiff", np.ascontiguousarray(hits.face_id, np.int32))
+        elif name == "visible_faces":
+            out[file] = visible_faces_text(hits.visible_faces, hits.pixel_count, between).encode("ascii")
+            if between is not None:
+                out[FACES_BETWEEN_NAME] = faces_between_text(between).encode("ascii")
+        elif name == "overlay":
+            if photo is not None:
+                image = overlay_image(hits, photo, OVERLAY_ALPHA_PHOTO, photo=True)
+            else:
+                image = overlay_image(hits, shaded_render(hits, camera, vertices, faces), OVERLAY_ALPHA_SHADED)
+            out[file] = _encode(".jpg", image, (cv2.IMWRITE_JPEG_QUALITY, OVERLAY_JPEG_QUALITY))
+        elif name == "bary":
+            out[file] = npz_bytes({"bary": hits.bary}, compress=options.compress)
+        elif name == "hits":
+            out[file] = npz_bytes({"face_id": hits.face_id, "depth": hits.depth, "bary": hits.bary,
+                                   "depth_kind": np.array(depth_kind(hits))}, compress=options.compress)
+        elif name == "camera":
+            pass  # last: it records what the depth encoding left out of range
+    if "camera" in wanted:
+        doc = camera_sidecar(camera, hits, view_name, options.outputs, options.depth_scale, len(faces),
+                             depth_out_of_range)
+        out[OUTPUTS["camera"]] = compact_json(doc).encode()
+    return out
+
+
+def write_files(view_dir, payload: dict) -> dict:
+    """Write each file of ``payload`` (name to bytes) into ``view_dir`` atomically; return name to size."""
+    view_dir = Path(view_dir)
+    for name, data in payload.items():
+        write_bytes_atomic(view_dir / name, data)
+    return {name: len(data) for name, data in payload.items()}
+
+
+def write_view(view_dir, hits, camera, vertices, faces, photo: np.ndarray | None = None,
+               options: OutputOptions = OutputOptions(), between=None, view_name: str | None = None) -> dict:
+    """Encode and write the per-view files of ``hits`` into ``view_dir`` (which must exist), each
+    atomically (``encode_view``, ``write_files``).
 
     Returns
     -------
     dict
         File name to size in bytes, for the done-marker.
     """
-    view_dir = Path(view_dir)
-    mask = np.where(hits.face_id >= 0, 255, 0).astype(np.uint8)
-    if photo is not None:
-        overlay = overlay_image(hits, photo, OVERLAY_ALPHA_PHOTO)
-    else:
-        overlay = overlay_image(hits, shaded_render(hits, camera, vertices, faces), OVERLAY_ALPHA_SHADED)
-    payload = {
-        "mask.png": png_bytes(mask),
-        "hits.npz": npz_bytes({"face_id": hits.face_id, "depth": hits.depth, "bary": hits.bary}),
-        "visible_faces.txt": "".join(f"{int(f)}\n" for f in hits.visible_faces).encode("ascii"),
-        "overlay.png": png_bytes(overlay),
-    }
-    for name in VIEW_FILES:
-        write_bytes_atomic(view_dir / name, payload[name])
-    return {name: len(payload[name]) for name in VIEW_FILES}
+    return write_files(view_dir, encode_view(hits, camera, vertices, faces, options, photo, between, view_name))
+
+
+#: Every file name a view may hold (its done-marker aside), for clearing a view before it is recomputed.
+VIEW_FILE_NAMES = tuple(OUTPUTS.values()) + (FACES_BETWEEN_NAME,)
 
 
 def clear_view(view_dir) -> None:
     """Remove a view's done-marker, its files and stray temporaries, before the view is (re)computed."""
     view_dir = Path(view_dir)
     (view_dir / DONE_NAME).unlink(missing_ok=True)
-    for name in VIEW_FILES:
+    for name in VIEW_FILE_NAMES:
         (view_dir / name).unlink(missing_ok=True)
     remove_stale_temporaries(view_dir)
 
@@ -320,9 +631,11 @@ def read_done(view_dir) -> dict | None:
     try:
         done = json.loads((view_dir / DONE_NAME).read_text())
         files = done["files"]
-        for name in VIEW_FILES:
-            if (view_dir / name).stat().st_size != files[name]:
+        if not isinstance(files, dict) or OUTPUTS["visible_faces"] not in files:
+            return None
+        for name, size in files.items():
+            if (view_dir / name).stat().st_size != size:
                 return None
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
     return done
