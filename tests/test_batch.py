@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -95,13 +96,12 @@ def test_across_view_outputs(fox_local, cow_path, fox_cams):
     assert m.format == "csr" and m.shape == (mesh.n_faces, 67)
     for j in (0, 33, 66):
         name = names[j]
-        with np.load(out / name / "hits.npz") as z:
-            fid = z["face_id"]
+        fid = outputs.decode_face_id_rgb(cv2.imread(str(out / name / "face_id.png"), cv2.IMREAD_UNCHANGED)[..., ::-1])
         counts = np.bincount(fid[fid >= 0], minlength=mesh.n_faces)
         assert np.array_equal(m[:, j].toarray().ravel(), counts)
         assert summary["views"][j]["pixels_hit"] == int((fid >= 0).sum()) > 0
-        listed = [int(x) for x in (out / name / "visible_faces.txt").read_text().split()]
-        assert listed == np.flatnonzero(counts).tolist()
+        listed, pixels = outputs.read_visible_faces(out / name / "visible_faces.txt")
+        assert listed.tolist() == np.flatnonzero(counts).tolist() and pixels.tolist() == counts[listed].tolist()
     assert np.array_equal(np.asarray(m.sum(axis=0)).ravel(), [v["pixels_hit"] for v in summary["views"]])
 
     best = np.load(out / "best_view.npz")
@@ -215,8 +215,9 @@ def test_dask_scheduler_address_from_the_cli(tmp_path, fox_local, cow_path, fox_
     assert code == 0
     ref = comparable_tree(out)
     got = comparable_tree(tmp_path)
+    default_files = [outputs.OUTPUTS[n] for n in outputs.parse_outputs(None)]
     for name in names:
-        for f in outputs.VIEW_FILES + (outputs.DONE_NAME,):
+        for f in default_files + [outputs.DONE_NAME]:
             assert got[f"{name}/{f}"] == ref[f"{name}/{f}"]
 
 
@@ -237,10 +238,10 @@ def test_rerun_redoes_broken_and_changed_views(tmp_path, fox_local, cow_path, fo
     shutil.copytree(out, copy)
     names = json.loads((copy / "views.json").read_text())
     (copy / names[0] / outputs.DONE_NAME).unlink()                      # killed before its marker
-    with open(copy / names[1] / "hits.npz", "r+b") as f:                 # file damaged after the run
+    with open(copy / names[1] / "depth.png", "r+b") as f:                # file damaged after the run
         f.truncate(10)
     (copy / names[2] / "mask.png").unlink()                              # file missing
-    (copy / names[3] / ".overlay.png.tmp-999").write_bytes(b"half")      # stray temporary
+    (copy / names[3] / ".face_id.png.tmp-999").write_bytes(b"half")      # stray temporary
     (copy / ".visibility.npz.tmp-999").write_bytes(b"half")
     done = json.loads((copy / names[4] / outputs.DONE_NAME).read_text())
     done["hash"] = "0" * 64                                              # written with other inputs

@@ -57,9 +57,11 @@ def test_default_run_from_a_fresh_directory(tmp_path):
     assert paths["front_wide"] != paths["front"]  # the distorted view takes the distorted path
     for v in summary["views"]:
         assert v["pixels_hit"] > 10000 and v["visible_faces"] > 1000
-        for f in outputs.VIEW_FILES + (outputs.DONE_NAME,):
-            assert (out / v["name"] / f).is_file()
-    for f in ("visibility.npz", "views.json", "best_view.npz", "visible_mesh.ply", "unseen_faces.txt"):
+        files = sorted(p.name for p in (out / v["name"]).iterdir())
+        assert files == sorted(["camera.json", "depth.png", "face_id.png", "mask.png", "visible_faces.txt",
+                                outputs.DONE_NAME])
+    for f in ("visibility.npz", "views.json", "best_view.npz", "visible_mesh.ply", "unseen_faces.txt",
+              "coverage.ply", "summary.png"):
         assert (out / f).is_file()
     assert "views" in res.stderr  # the progress bar
     assert "7 views" in res.stdout
@@ -71,7 +73,7 @@ def test_demo_occludes(tmp_path, capsys):
     code, _, _ = run_cli(capsys, "run", "--out", tmp_path, "--quiet", "--views", "front", "top", "--scale", 0.5)
     assert code == 0
     sphere = np.arange(7200, 7200 + 20480)  # ground grid first, then the icosphere
-    seen = {n: np.loadtxt(tmp_path / n / "visible_faces.txt", dtype=int) for n in ("front", "top")}
+    seen = {n: outputs.read_visible_faces(tmp_path / n / "visible_faces.txt")[0] for n in ("front", "top")}
     assert 0 < np.isin(sphere, seen["front"]).sum() < np.isin(sphere, seen["top"]).sum()
     unseen = np.loadtxt(tmp_path / "unseen_faces.txt", dtype=int)
     assert np.isin(sphere, unseen).sum() > 0
@@ -212,13 +214,17 @@ def test_overlay_over_photos(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert {v["name"]: v["photo"] for v in summary["views"]} == {
         "front": "front.png", "left": "left.jpg", "top": None, "back": None}
-    with np.load(out / "front" / "hits.npz") as z:
-        miss = z["face_id"] < 0
-    overlay = cv2.imread(str(out / "front" / "overlay.png"))
-    assert np.abs(overlay[miss].astype(int) - [0, 200, 0]).max() <= 2  # the photo shows where nothing is hit
-    shaded = cv2.imread(str(out / "back" / "overlay.png"))
-    with np.load(out / "back" / "hits.npz") as z:
-        assert np.all(shaded[z["face_id"] < 0] == outputs.BACKGROUND_BGR)
+    def face_ids(view):
+        return outputs.decode_face_id_rgb(cv2.imread(str(out / view / "face_id.png"), cv2.IMREAD_UNCHANGED)[..., ::-1])
+
+    miss = face_ids("front") < 0
+    overlay = cv2.imread(str(out / "front" / "overlay.jpg"))
+    # the photo shows where nothing is hit (JPEG: to within its rounding, away from the faces' edges)
+    inner_miss = cv2.erode(miss.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
+    assert np.abs(overlay[inner_miss].astype(int) - [0, 200, 0]).mean() <= 2
+    shaded = cv2.imread(str(out / "back" / "overlay.jpg"))
+    inner_miss = cv2.erode((face_ids("back") < 0).astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
+    assert np.abs(shaded[inner_miss].astype(int) - outputs.BACKGROUND_BGR).mean() <= 2
 
 
 # ------------------------------------------------------------------------------------- bad input
@@ -331,8 +337,8 @@ def test_run_with_another_method_and_precision(tmp_path):
     summary = json.loads((out_wt / "summary.json").read_text())
     assert summary["options"]["method"] == "watertight" and summary["options"]["precision"] == "float32"
     view = sorted(p.name for p in out_default.iterdir() if p.is_dir())[0]
-    a = np.loadtxt(out_default / view / "visible_faces.txt", dtype=int)
-    b = np.loadtxt(out_wt / view / "visible_faces.txt", dtype=int)
+    a = outputs.read_visible_faces(out_default / view / "visible_faces.txt")[0]
+    b = outputs.read_visible_faces(out_wt / view / "visible_faces.txt")[0]
     assert len(set(a) ^ set(b)) <= 0.01 * len(a)
     res, _ = run("--method", "nonsense")
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
