@@ -466,15 +466,43 @@ def _run_views(scene: Scene, mesh_sha: str, todo: list[View], out_dir: Path, opt
                     fut.cancel()
                 raise
     else:
-        writer = ViewWriter()
-        try:
-            for v in todo:
-                take(v, process_view(scene, v, out_dir, opts.cast, writer))
-        except BaseException:
-            writer.close(cancel=True)
-            raise
-        writer.close()
+        _run_local(scene, todo, out_dir, opts, bar, take)
     return results
+
+
+def _run_local(scene: Scene, todo: list[View], out_dir: Path, opts: BatchOptions, bar, take) -> None:
+    """The views in this process, written on a ``ViewWriter``. At the first kernel compile (a cold numba
+    cache) the progress bar says so, and the kernels of the first view that takes another engine path are
+    compiled meanwhile in a helper process (``visibility.warmup``), which that view waits for."""
+    from . import warmup
+
+    cast = opts.cast
+    other = next((v for v in todo if warmup.engine_path_of(v.camera) != warmup.engine_path_of(todo[0].camera)),
+                 None)
+    helper = []
+
+    def on_first_compile():
+        if other is not None:
+            helper.append(warmup.start_helper(other.camera, opts.method, opts.precision, opts.backface))
+
+    def say(message):
+        if opts.progress:
+            bar.write(message, file=sys.stderr)
+
+    writer = ViewWriter()
+    try:
+        with warmup.CompileNotice(say, on_first_compile):
+            for v in todo:
+                if v is other and helper and helper[0] is not None:
+                    helper[0].wait()  # it started first: waiting beats compiling the same kernels here
+                take(v, process_view(scene, v, out_dir, cast, writer))
+    except BaseException:
+        writer.close(cancel=True)
+        raise
+    finally:
+        for proc in helper:
+            warmup.stop_helper(proc)
+    writer.close()
 
 
 # ------------------------------------------------------------------------------------- across views
