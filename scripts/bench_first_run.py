@@ -3,9 +3,8 @@
 Each run is a fresh ``visibility run`` process with ``NUMBA_CACHE_DIR`` pointing at a new empty directory
 (the cold runs) or at the one the cold run filled (the warm run). Reported per run: seconds from the
 process start to the first view's ``done.json`` (its files are written before it), to the end, and whether
-the one-time compile message was printed. Cold runs go with and without the helper process that compiles
-the second engine path's kernels (``VISIBILITY_COMPILE_HELPER``), and with ``--kernels`` the numba
-compile events of a cold run in this process: which kernels compile and how long each takes.
+the one-time compile message was printed; with ``--kernels``, the numba compile events of another cold
+run: which kernels compile, with which signature, and how long each takes.
 
     python scripts/bench_first_run.py [--kernels] [--json PATH]
 
@@ -28,9 +27,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def timed_run(cache_dir: Path, out_dir: Path, helper: bool) -> dict:
+def timed_run(cache_dir: Path, out_dir: Path) -> dict:
     """One ``visibility run`` process; the first done.json's time by polling every 20 ms."""
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache_dir), "VISIBILITY_COMPILE_HELPER": "1" if helper else "0"}
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache_dir)}
     exe = Path(sys.executable).with_name("visibility")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "visibility"]
     t0 = time.perf_counter()
@@ -55,19 +54,21 @@ def kernel_times(cache_dir: Path, out_dir: Path) -> list:
 import json, sys, time
 from numba.core import event
 records, starts = [], {}
+def key(ev):
+    return id(ev.data["dispatcher"]), str(ev.data["args"])
 class L(event.Listener):
     def on_start(self, ev):
-        starts[id(ev)] = time.perf_counter()
+        starts[key(ev)] = time.perf_counter()
     def on_end(self, ev):
         d = ev.data["dispatcher"]
         records.append([d.py_func.__module__ + "." + d.py_func.__qualname__, str(ev.data["args"]),
-                        time.perf_counter() - starts.pop(id(ev), time.perf_counter())])
+                        time.perf_counter() - starts.pop(key(ev))])
 event.register("numba:compile", L())
 from visibility.cli import main
 main(["run", "--out", sys.argv[1], "--quiet"])
 print(json.dumps(records))
 """
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache_dir), "VISIBILITY_COMPILE_HELPER": "0"}
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache_dir)}
     res = subprocess.run([sys.executable, "-c", code, str(out_dir)], env=env, capture_output=True, text=True,
                          check=True)
     records = json.loads(res.stdout.strip().splitlines()[-1])
@@ -83,11 +84,10 @@ def main() -> None:
     rows = {}
     with tempfile.TemporaryDirectory(prefix="bench_first_run_") as tmp:
         tmp = Path(tmp)
-        for name, helper in (("cold, helper", True), ("cold, no helper", False)):
-            cache = tmp / f"cache_{len(rows)}"
-            cache.mkdir()
-            rows[name] = timed_run(cache, tmp / f"out_{len(rows)}", helper)
-        rows["warm"] = timed_run(tmp / "cache_0", tmp / "out_warm", True)
+        cache = tmp / "cache"
+        cache.mkdir()
+        rows["cold"] = timed_run(cache, tmp / "out_cold")
+        rows["warm"] = timed_run(cache, tmp / "out_warm")
         kernels = kernel_times(tmp / "cache_k", tmp / "out_k") if args.kernels else []
     print(f"\n{'run':<18} {'first view s':>12} {'total s':>8}  message")
     for name, r in rows.items():

@@ -388,3 +388,64 @@ def test_mesh_outside_every_view_gives_empty_valid_outputs(tmp_path):
     assert sp.load_npz(tmp_path / "visibility.npz").nnz == 0
     assert len(trimesh.load(tmp_path / "visible_mesh.ply", process=False, force="mesh").faces) == 0
     assert len((tmp_path / "unseen_faces.txt").read_text().split()) == 12
+
+
+# -------------------------------------------------------------------------------------------- pictures
+def test_coverage_ply_and_summary_png(fox_local, cow_path):
+    """coverage.ply: every face, its vertices exactly, its view count equal to the columns of
+    visibility.npz that see it (an independent count), its colour that count's; summary.png a real PNG."""
+    from PIL import Image
+
+    from visibility.pictures import COVERAGE_UNSEEN_RGB, coverage_colors
+
+    out, summary = fox_local
+    mesh = load_mesh(cow_path)
+    raw = trimesh.exchange.ply.load_ply(open(out / "coverage.ply", "rb"))
+    face = raw["metadata"]["_ply_raw"]["face"]["data"]
+    vertex = raw["metadata"]["_ply_raw"]["vertex"]["data"]
+    assert np.array_equal(face["face_id"], np.arange(mesh.n_faces))
+    m = sp.load_npz(out / "visibility.npz")
+    counts = np.diff(m.indptr)  # views with at least one pixel (min_pixels=1, max_angle=180)
+    assert np.array_equal(face["views"], counts)
+    xyz = np.stack([vertex["x"], vertex["y"], vertex["z"]], axis=1)
+    assert np.array_equal(xyz.reshape(-1, 3, 3), mesh.vertices[mesh.faces])
+    rgb = np.stack([vertex["red"], vertex["green"], vertex["blue"]], axis=1).reshape(-1, 3, 3)
+    assert np.all(rgb == rgb[:, :1]) and np.array_equal(rgb[:, 0], coverage_colors(counts))
+    unseen = np.loadtxt(out / "unseen_faces.txt", dtype=int)
+    assert np.all(rgb[unseen, 0] == COVERAGE_UNSEEN_RGB) and not np.any(np.all(rgb[counts > 0, 0] ==
+                                                                               COVERAGE_UNSEEN_RGB, axis=1))
+    img = Image.open(out / "summary.png")
+    assert img.format == "PNG" and img.size[0] > 500
+
+
+# ------------------------------------------------------------------------------ faces between pixels
+def test_faces_between_pixels_in_a_batch(tmp_path, fox_local, cow_path, fox_cams):
+    """At 1/8 of the fox's resolution many cow faces fall between pixel centres: a run with the option
+    lists them with 0 pixels, each with a certificate the float64 brute force confirms, and counts them as
+    seen; its pixel counts are those of the plain run."""
+    from visibility.kernels.reference import closest_hits
+
+    out, summary = fox_local
+    cams = fox_cams[::16]
+    views = make_views(fox_cams)[::16]
+    names = [v.name for v in views]
+    res = run_batch(cow_path, fox_cams, tmp_path, BatchOptions(progress=False, faces_between_pixels=True),
+                    select=names)
+    mesh = load_mesh(cow_path)
+    added_total = 0
+    for name, cam in zip(names, cams):
+        faces, pixels = outputs.read_visible_faces(tmp_path / name / "visible_faces.txt")
+        ref_faces, ref_pixels = outputs.read_visible_faces(out / name / "visible_faces.txt")
+        assert np.array_equal(faces[pixels > 0], ref_faces) and np.array_equal(pixels[pixels > 0], ref_pixels)
+        rows = (tmp_path / name / outputs.FACES_BETWEEN_NAME).read_text().splitlines()
+        assert rows[0] == "face_id,x,y,z,u,v"
+        table = np.array([r.split(",") for r in rows[1:]], dtype=np.float64).reshape(-1, 6)
+        assert np.array_equal(table[:, 0].astype(np.int64), faces[pixels == 0])
+        added_total += len(table)
+        if len(table):
+            dirs = table[:, 1:4] - cam.center
+            ref = closest_hits(np.broadcast_to(cam.center, dirs.shape), dirs, mesh.vertices, mesh.faces)
+            assert np.mean(ref.face_id == table[:, 0]) > 0.99
+    assert added_total > 0
+    assert res["across_views"]["faces_seen"] >= summary["across_views"]["faces_seen"] - 0  # a superset of views
+    assert sum(v["faces_between_pixels"] for v in res["views"]) == added_total

@@ -285,6 +285,10 @@ def test_bad_calibrations_give_one_line_errors(tmp_path, capsys, demo_ply):
     (["run", "--views", "nope"], "no view named 'nope'"),
     (["run", "--images", "/no/such/dir"], "/no/such/dir: images directory not found"),
     (["run", "--poses-convention", "sideways"], "--poses-convention"),
+    (["run", "--outputs", "mask,dpeth"], "unknown output 'dpeth'"),
+    (["run", "--outputs", ","], "names no output"),
+    (["run", "--depth-scale", "0"], "--depth-scale"),
+    (["run", "--depth-scale", "nan"], "--depth-scale"),
     (["frobnicate"], "invalid choice"),
     ([], "required"),
     (["cameras"], "required"),
@@ -342,3 +346,29 @@ def test_run_with_another_method_and_precision(tmp_path):
     assert len(set(a) ^ set(b)) <= 0.01 * len(a)
     res, _ = run("--method", "nonsense")
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_outputs_option_writes_what_it_names(tmp_path, capsys):
+    """--outputs picks the files; --depth-scale reaches depth.png and camera.json; a rerun with other outputs
+    recomputes (the outputs are part of the hash), one with the same ones resumes."""
+    out = tmp_path / "out"
+    args = ["run", "--out", out, "--quiet", "--views", "front", "--scale", 0.25]
+    code, _, err = run_cli(capsys, *args, "--outputs", "depth_npy,face_id_tiff,depth", "--depth-scale", 100)
+    assert code == 0, err
+    files = sorted(p.name for p in (out / "front").iterdir())
+    assert files == ["camera.json", "depth.npy", "depth.png", "done.json", "face_id.tiff", "visible_faces.txt"]
+    doc = json.loads((out / "front" / "camera.json").read_text())
+    assert doc["depth"]["png"]["scale"] == 100.0
+    depth = np.load(out / "front" / "depth.npy")
+    png = cv2.imread(str(out / "front" / "depth.png"), cv2.IMREAD_UNCHANGED)
+    hit = depth > 0
+    assert np.abs(png[hit] / 100.0 - depth[hit]).max() <= 0.005 + 1e-6 and not png[~hit].any()
+    ids = cv2.imread(str(out / "front" / "face_id.tiff"), cv2.IMREAD_UNCHANGED)
+    faces, pixels = outputs.read_visible_faces(out / "front" / "visible_faces.txt")
+    assert np.array_equal(np.flatnonzero(np.bincount(ids[ids >= 0])), faces)
+    code, _, _ = run_cli(capsys, *args, "--outputs", "depth_npy,face_id_tiff,depth", "--depth-scale", 100)
+    assert code == 0 and json.loads((out / "summary.json").read_text())["run"]["views_resumed"] == 1
+    code, _, _ = run_cli(capsys, *args)
+    assert code == 0 and json.loads((out / "summary.json").read_text())["run"]["views_computed"] == 1
+    files = sorted(p.name for p in (out / "front").iterdir())
+    assert files == ["camera.json", "depth.png", "done.json", "face_id.png", "mask.png", "visible_faces.txt"]

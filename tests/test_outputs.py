@@ -187,6 +187,17 @@ def test_write_view_files(tmp_path, plane_view):
         assert np.array_equal(z["depth"], hits.depth) and np.array_equal(z["face_id"], hits.face_id)
 
 
+def test_int_rows_ascii_matches_python_formatting():
+    rng = np.random.default_rng(5)
+    a = np.concatenate([[0, 9, 10, 99, 100, 2**31 - 1], rng.integers(0, 10**7, 500)])
+    b = np.concatenate([[0, 1, 0, 10, 5, 7], rng.integers(0, 10**3, 500)])
+    assert outputs.int_rows_ascii([a, b]) == "".join(f"{x} {y}\n" for x, y in zip(a.tolist(), b.tolist())).encode()
+    assert outputs.int_rows_ascii([a]) == "".join(f"{x}\n" for x in a.tolist()).encode()
+    assert outputs.int_rows_ascii([np.zeros(0, int), np.zeros(0, int)]) == b""
+    with pytest.raises(ValueError):
+        outputs.int_rows_ascii([np.array([-1])])
+
+
 def test_default_outputs_and_parsing():
     assert outputs.parse_outputs(None) == ("mask", "depth", "face_id", "visible_faces", "camera")
     assert "overlay" in outputs.parse_outputs(None, photos=True)

@@ -471,19 +471,11 @@ def _run_views(scene: Scene, mesh_sha: str, todo: list[View], out_dir: Path, opt
 
 
 def _run_local(scene: Scene, todo: list[View], out_dir: Path, opts: BatchOptions, bar, take) -> None:
-    """The views in this process, written on a ``ViewWriter``. At the first kernel compile (a cold numba
-    cache) the progress bar says so, and the kernels of the first view that takes another engine path are
-    compiled meanwhile in a helper process (``visibility.warmup``), which that view waits for."""
-    from . import warmup
+    """The views in this process, written on a ``ViewWriter``; at the first kernel compile (a cold numba
+    cache) the progress output says so, once (``visibility.warmup``)."""
+    from .warmup import CompileNotice
 
     cast = opts.cast
-    other = next((v for v in todo if warmup.engine_path_of(v.camera) != warmup.engine_path_of(todo[0].camera)),
-                 None)
-    helper = []
-
-    def on_first_compile():
-        if other is not None:
-            helper.append(warmup.start_helper(other.camera, opts.method, opts.precision, opts.backface))
 
     def say(message):
         if opts.progress:
@@ -491,17 +483,12 @@ def _run_local(scene: Scene, todo: list[View], out_dir: Path, opts: BatchOptions
 
     writer = ViewWriter()
     try:
-        with warmup.CompileNotice(say, on_first_compile):
+        with CompileNotice(say):
             for v in todo:
-                if v is other and helper and helper[0] is not None:
-                    helper[0].wait()  # it started first: waiting beats compiling the same kernels here
                 take(v, process_view(scene, v, out_dir, cast, writer))
     except BaseException:
         writer.close(cancel=True)
         raise
-    finally:
-        for proc in helper:
-            warmup.stop_helper(proc)
     writer.close()
 
 
@@ -596,8 +583,7 @@ def write_across_views(out_dir: Path, mesh: Mesh, views: list[View], result: dic
     outputs.write_bytes_atomic(out_dir / "best_view.npz", outputs.npz_bytes({
         "view": result["best_view"], "pixels": result["best_pixels"], "angle_deg": result["best_angle_deg"]}))
     outputs.write_bytes_atomic(out_dir / "visible_mesh.ply", visible_mesh_ply(mesh, result["seen"]))
-    outputs.write_text_atomic(out_dir / "unseen_faces.txt",
-                              "".join(f"{i}\n" for i in np.flatnonzero(~result["seen"])))
+    outputs.write_bytes_atomic(out_dir / "unseen_faces.txt", outputs.int_rows_ascii([np.flatnonzero(~result["seen"])]))
     from . import pictures
 
     outputs.write_bytes_atomic(out_dir / "coverage.ply", pictures.coverage_ply(mesh, result["views_seeing"]))

@@ -93,7 +93,7 @@ def summary_png(view_names, coverage, views_seeing: np.ndarray, n_views: int) ->
     colors = [np.array(c) / 255 for c in coverage_colors(np.arange(len(counts)))]
     ax_hist.bar(np.arange(len(counts)), counts, color=colors)
     total = max(int(counts.sum()), 1)
-    ax_hist.set_title(f"views per face: {counts[0]} of {total} faces unseen ({100 * counts[0] / total:.1f}%)")
+    ax_hist.set_title(f"views per face\n{counts[0]} of {total} faces unseen ({100 * counts[0] / total:.1f}%)")
     ax_hist.set_xlabel("number of views that see the face")
     ax_hist.set_ylabel("faces")
     fig.tight_layout()
