@@ -425,18 +425,20 @@ def test_faces_between_pixels_in_a_batch(tmp_path, fox_local, cow_path, fox_cams
     seen; its pixel counts are those of the plain run."""
     from visibility.kernels.reference import closest_hits
 
-    out, summary = fox_local
+    out, _ = fox_local
     cams = fox_cams[::16]
     views = make_views(fox_cams)[::16]
     names = [v.name for v in views]
     res = run_batch(cow_path, fox_cams, tmp_path, BatchOptions(progress=False, faces_between_pixels=True),
                     select=names)
     mesh = load_mesh(cow_path)
-    added_total = 0
+    added_total, seen_by_pixels, seen_any = 0, set(), set()
     for name, cam in zip(names, cams):
         faces, pixels = outputs.read_visible_faces(tmp_path / name / "visible_faces.txt")
         ref_faces, ref_pixels = outputs.read_visible_faces(out / name / "visible_faces.txt")
         assert np.array_equal(faces[pixels > 0], ref_faces) and np.array_equal(pixels[pixels > 0], ref_pixels)
+        seen_by_pixels.update(ref_faces.tolist())
+        seen_any.update(faces.tolist())
         rows = (tmp_path / name / outputs.FACES_BETWEEN_NAME).read_text().splitlines()
         assert rows[0] == "face_id,x,y,z,u,v"
         table = np.array([r.split(",") for r in rows[1:]], dtype=np.float64).reshape(-1, 6)
@@ -447,5 +449,7 @@ def test_faces_between_pixels_in_a_batch(tmp_path, fox_local, cow_path, fox_cams
             ref = closest_hits(np.broadcast_to(cam.center, dirs.shape), dirs, mesh.vertices, mesh.faces)
             assert np.mean(ref.face_id == table[:, 0]) > 0.99
     assert added_total > 0
-    assert res["across_views"]["faces_seen"] >= summary["across_views"]["faces_seen"] - 0  # a superset of views
+    # seen = listed by some view, pixels or not (min_pixels 1, any angle): more than the pixel centres see
+    assert res["across_views"]["faces_seen"] == len(seen_any) > len(seen_by_pixels)
+    assert res["across_views"]["faces_seen_only_between_pixels"] == len(seen_any - seen_by_pixels)
     assert sum(v["faces_between_pixels"] for v in res["views"]) == added_total
