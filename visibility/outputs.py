@@ -67,9 +67,10 @@ DEPTH_SCALE_DEFAULT = 1000.0
 UINT16_MAX = 65535
 #: Face-id PNGs hold ``face_id + 1`` in three channels: 8 bits each below this many faces, else 16 bits.
 FACE_ID_RGB8_LIMIT = 2**24 - 1
-#: zlib level of the PNGs: level 1 writes the smooth depth and face-id images ~10x smaller than OpenCV's
-#: default (RLE only) at the same speed; higher levels cost 1.5-2x the time for ~2x smaller files.
-PNG_COMPRESSION = 1
+#: PNG parameters: OpenCV's defaults. On a 1080x1920 fox frame (opencv-python 5.1) they encode the
+#: face-id image in 29 ms (0.31 MB) and the depth in 20 ms (0.22 MB), against 87 ms and 54 ms at an
+#: explicit zlib level 1 for the same sizes, and 67 ms / 47 ms for 6.2 / 4.2 MB uncompressed.
+PNG_PARAMS = ()
 #: JPEG quality of ``overlay.jpg``: a picture to look at, a tenth of the PNG of the same photo.
 OVERLAY_JPEG_QUALITY = 90
 
@@ -400,7 +401,7 @@ def _encode(ext: str, image: np.ndarray, params=()) -> bytes:
 
 
 def png_bytes(image: np.ndarray) -> bytes:
-    return _encode(".png", image, (cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION))
+    return _encode(".png", image, PNG_PARAMS)
 
 
 def depth_kind(hits) -> str:
@@ -427,11 +428,14 @@ def depth_png_values(depth: np.ndarray, scale: float) -> tuple[np.ndarray, int]:
 def face_id_rgb(face_id: np.ndarray, n_faces: int) -> np.ndarray:
     """(H, W, 3) BGR image (OpenCV's channel order) of ``face_id + 1``: uint8 channels when ``n_faces`` is
     below ``FACE_ID_RGB8_LIMIT``, else uint16. ``decode_face_id_rgb`` inverts it."""
-    bits = 8 if n_faces < FACE_ID_RGB8_LIMIT else 16
+    if n_faces < FACE_ID_RGB8_LIMIT:
+        # the three low bytes of the little-endian uint32 are B, G, R already
+        value = (face_id.astype(np.int64) + 1).astype("<u4")
+        return np.ascontiguousarray(value.view(np.uint8).reshape(*face_id.shape, 4)[..., :3])
+    bits = 16
     value = face_id.astype(np.int64) + 1
     mask = (1 << bits) - 1
-    dtype = np.uint8 if bits == 8 else np.uint16
-    return np.stack([value & mask, (value >> bits) & mask, (value >> (2 * bits)) & mask], axis=-1).astype(dtype)
+    return np.stack([value & mask, (value >> bits) & mask, (value >> (2 * bits)) & mask], axis=-1).astype(np.uint16)
 
 
 def decode_face_id_rgb(image_rgb: np.ndarray) -> np.ndarray:
@@ -577,7 +581,7 @@ def encode_view(hits, camera, vertices, faces, options: OutputOptions = OutputOp
             continue
         file = OUTPUTS[name]
         if name == "mask":
-            out[file] = png_bytes(np.where(hits.face_id >= 0, 255, 0).astype(np.uint8))
+            out[file] = png_bytes((hits.face_id >= 0).view(np.uint8) * np.uint8(255))
         elif name == "depth":
             values, depth_out_of_range = depth_png_values(hits.depth, options.depth_scale)
             out[file] = png_bytes(values)
