@@ -161,7 +161,7 @@ def box_pairs_per_pixel(scene, camera):
     cand = frustum.cull_faces(scene.mesh.vertices, camera.center, scene.mesh.faces, scene.face_ok, camera.R,
                               fx, skew, cx, fy, cy, rect)
     box, _, keep, _ = frustum.face_regions(scene.mesh.vertices, camera.center, scene.mesh.faces, cand,
-                                           scene.face_ok, camera.R, fx, skew, cx, fy, cy, rect, False)
+                                           scene.face_ok, camera.R, fx, skew, cx, fy, cy, rect, False, True)
     b = box[keep]
     # pixel centres at integers inside each box (undistorted pixels; for a distorted view, an estimate)
     nu = np.maximum(np.floor(b[:, 1]) - np.ceil(b[:, 0]) + 1, 0)

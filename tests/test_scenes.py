@@ -238,7 +238,7 @@ def test_face_regions_contain_every_pixel_that_hits(mesh_dir):
     args = (cam.K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2], rect)
     cand = frustum.cull_faces(scene.mesh.vertices, cam.center, scene.mesh.faces, scene.face_ok, cam.R, *args)
     box, zmin, keep, lines = frustum.face_regions(scene.mesh.vertices, cam.center, scene.mesh.faces, cand,
-                                                  scene.face_ok, cam.R, *args, False)
+                                                  scene.face_ok, cam.R, *args, False, True)
     where = {int(fc): m for m, fc in enumerate(cand)}
     jj, ii = np.divmod(np.arange(cam.width * cam.height), cam.width)
     for p in range(len(rays.face_id)):

@@ -676,8 +676,9 @@ def cast_camera(verts, faces, face_ok, R, K, width, height, xy=None, valid=None,
             rect = sp.rect
             cand = _candidates(verts, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect, candidates)
             clock.lap("cull")
+            # pixel_grid passed, not omitted: one compiled signature for both calls
             box, zmin, keep, lines = face_regions(verts, origin, faces, cand, face_ok, R, fx, skew, cx, fy, cy,
-                                                  rect, bool(cull_back))
+                                                  rect, bool(cull_back), False)
             clock.lap("regions")
             start, cell_items = bin_faces(box, keep, lines, sp.x0, sp.y0, sp.cell, sp.nx, sp.ny)
             pstart, plist = sp.pix_start, sp.pix_list
