@@ -277,7 +277,7 @@ def test_kill_9_mid_run_then_resume_matches_uninterrupted(tmp_path, fox_local, c
            "--scale", str(SCALE), "--out", str(target), "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 900  # a cold numba cache compiles first
         while time.monotonic() < deadline and proc.poll() is None:
             if len(list(target.glob(f"*/{outputs.DONE_NAME}"))) >= 5:
                 break
@@ -303,7 +303,7 @@ def test_ctrl_c_stops_with_status_130_and_resumes(tmp_path, fox_local, cow_path,
     cmd = [sys.executable, "-m", "visibility", "run", "--mesh", str(cow_path), "--calib", str(fox_path),
            "--scale", str(SCALE), "--out", str(target), "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 900  # a cold numba cache compiles first
     while time.monotonic() < deadline and proc.poll() is None and not list(target.glob(f"*/{outputs.DONE_NAME}")):
         time.sleep(0.002)
     proc.send_signal(signal.SIGINT)

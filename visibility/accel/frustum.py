@@ -83,12 +83,12 @@ MAX_LINE_MARGIN_PX = 1e6
 LINE_WORDS = 12
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _accept(u, v, u0, u1, v0, v1, lines, f, slack):
     """Is (u, v) within ``slack`` of the rectangle and of the three (pushed) lines of row ``f``?"""
     if not (u >= u0 - slack and u <= u1 + slack and v >= v0 - slack and v <= v1 + slack):
@@ -100,7 +100,7 @@ def _accept(u, v, u0, u1, v0, v1, lines, f, slack):
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _vertex(vertices, i, ox, oy, oz, R):
     """Camera-frame (view-frame) vertex ``i``: R (w - origin), and its size |X| + |Y| + |Z|."""
     px = vertices[i, 0] - ox
@@ -112,7 +112,7 @@ def _vertex(vertices, i, ox, oy, oz, R):
     return X, Y, Z, abs(X) + abs(Y) + abs(Z)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _set_line(lines, m, k, lx, ly, lz, sgn, err, kt, extra):
     """Store edge ``k`` of row ``m``: the normalised-plane line ``L . (x, y, 1)`` taken to undistorted pixels
     (``K^-T L``, with ``kt`` = (1/fx, 1/fy, skew/(fx fy), cy/fy, (skew cy - cx fy)/(fx fy))), oriented by
@@ -140,7 +140,7 @@ def _set_line(lines, m, k, lx, ly, lz, sgn, err, kt, extra):
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _candidate(c, lines, m, u0, u1, v0, v1):
     """Candidate vertex ``c`` (0..18) of the region: a rectangle corner (0-3), a pushed line's crossing
     with a rectangle edge (4-15), or two pushed lines' crossing (16-18). Returns (ok, u, v)."""
@@ -350,7 +350,7 @@ def face_regions(vertices, origin, faces, candidates, face_ok, R, fx, skew, cx, 
     return box, zmin, keep, lines
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def pretest(lines, m, u, v):
     """Can the ray through (u, v) hit candidate ``m``? False only when it lies outside an edge line by more
     than that line's margin (conservative)."""
@@ -362,7 +362,7 @@ def pretest(lines, m, u, v):
     return e0 >= -lines[m, 3] and e1 >= -lines[m, 7] and e2 >= -lines[m, 11]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def rect_outside(lines, m, x0, x1, y0, y1):
     """True when the rectangle [x0, x1] x [y0, y1] lies wholly outside one of candidate ``m``'s edge lines
     (beyond its margin): no ray through it can hit the face. The test of binning rasterizers: a line's

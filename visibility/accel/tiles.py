@@ -34,7 +34,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from numba import literally, njit, parallel_chunksize, prange
+from numba import njit, parallel_chunksize, prange
 
 from calib.rays import cam_to_world, normalized_to_ray, pixel_to_normalized
 
@@ -55,7 +55,7 @@ SCATTERED_CELL_PIXELS = 64
 CELLS_PER_CHUNK = 16
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _sort_by_zmin(cell_faces, s0, s1, zmin, lst):
     """Copy the cell's faces into ``lst``, nearest first. Short lists (the common case) by insertion sort;
     long ones (a dense mesh seen small puts thousands of faces in one tile) by argsort, to stay O(n log n).
@@ -77,7 +77,7 @@ def _sort_by_zmin(cell_faces, s0, s1, zmin, lst):
     return n
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _tile_zmax(bt, rd, tw, th):
     """Deepest hit z over a tile's pixels, inf while any pixel has no hit."""
     z = 0.0
@@ -90,7 +90,7 @@ def _tile_zmax(bt, rd, tw, th):
     return z
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _write(p, f, t, u, v, cz, out_f, out_t, out_depth, out_bary):
     out_f[p] = f
     out_t[p] = t
@@ -99,7 +99,7 @@ def _write(p, f, t, u, v, cz, out_f, out_t, out_depth, out_bary):
     out_bary[p, 1] = np.float32(v)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _write_miss(p, out_f, out_t, out_depth, out_bary):
     out_f[p] = -1
     out_t[p] = np.inf
@@ -109,9 +109,11 @@ def _write_miss(p, out_f, out_t, out_depth, out_bary):
 
 
 # ------------------------------------------------------------------ pieces the four cast loops share
-# (inline: each loop compiles to the code it had with them written out)
+# Plain njit functions, inlined by LLVM after linking rather than by numba (``inline="always"``): numba's IR
+# inlining copies each into every loop before typing, which made a cold compile of the loops several times
+# longer (the demo's first view 64 -> 38 s) for the same run time (bunny 1280x960: 25.6 against 26.6 ms).
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _longest_run(start):
     """Largest ``start[c + 1] - start[c]``, at least 1: the size of a per-thread buffer."""
     n = 1
@@ -120,13 +122,13 @@ def _longest_run(start):
     return n
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _hit_buffers(n):
     """Per-thread closest hit (t, face, u, v) and ray (world direction, camera z) of ``n`` pixels."""
     return np.empty(n), np.empty(n, np.int32), np.empty(n), np.empty(n), np.empty((n, 4))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _start_pixel(q, wx, wy, wz, cz, rd, bt, bf):
     rd[q, 0] = wx
     rd[q, 1] = wy
@@ -136,7 +138,19 @@ def _start_pixel(q, wx, wy, wz, cz, rd, bt, bf):
     bf[q] = -1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
+def _start_pixel_method(q, wx, wy, wz, x, y, cz, rd, rf, bt, bf):
+    """``_start_pixel``, and the ray in the method's precision with its normalised point (``rf``)."""
+    _start_pixel(q, wx, wy, wz, cz, rd, bt, bf)
+    rf[q, 0] = wx
+    rf[q, 1] = wy
+    rf[q, 2] = wz
+    rf[q, 3] = x
+    rf[q, 4] = y
+    rf[q, 5] = cz
+
+
+@njit(cache=True)
 def _face_vertices(verts, ox, oy, oz, faces, f):
     """Face ``f``'s vertices relative to the origin (``vertex - origin``, the bits every path uses)."""
     i, j, k = faces[f, 0], faces[f, 1], faces[f, 2]
@@ -144,7 +158,7 @@ def _face_vertices(verts, ox, oy, oz, faces, f):
             verts[j, 2] - oz, verts[k, 0] - ox, verts[k, 1] - oy, verts[k, 2] - oz)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _tile_done(k, m, zmin, zmax_tile, bt, rd, tw, th):
     """Tile-level early out: faces come nearest first, so once every pixel has a hit and candidate ``m``
     starts beyond the deepest of them, no later face can be closer anywhere in the tile. Returns (done,
@@ -154,7 +168,7 @@ def _tile_done(k, m, zmin, zmax_tile, bt, rd, tw, th):
     return zmin[m] * (1.0 - EARLY_OUT_REL) > zmax_tile, zmax_tile
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _pixel_range(box, m, tx, ty, tw, th):
     """The tile's pixels inside candidate ``m``'s box: (i0, i1, j0, j1), empty when i0 > i1 or j0 > j1."""
     i0 = max(int(np.ceil(box[m, 0])), tx)
@@ -164,7 +178,7 @@ def _pixel_range(box, m, tx, ty, tw, th):
     return i0, i1, j0, j1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _keep_closest(q, f, t, u, v, bt, bf, bu, bv):
     """The closest-hit rule: smaller t, or equal t and a smaller face id."""
     if t < bt[q] or (t == bt[q] and t < np.inf and f < bf[q]):
@@ -174,7 +188,7 @@ def _keep_closest(q, f, t, u, v, bt, bf, bu, bv):
         bv[q] = v
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _write_tile(tx, ty, tw, th, width, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary):
     for j in range(th):
         for i in range(tw):
@@ -186,52 +200,35 @@ def _write_tile(tx, ty, tw, th, width, bt, bf, bu, bv, rd, out_f, out_t, out_dep
                 _write_miss(p, out_f, out_t, out_depth, out_bary)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _write_tile_misses(tx, ty, tw, th, width, out_f, out_t, out_depth, out_bary):
     for j in range(th):
         for i in range(tw):
             _write_miss((ty + j) * width + tx + i, out_f, out_t, out_depth, out_bary)
 
 
-# ------------------------------------------------------------------ the loops
-# One pinhole loop and one scattered loop serve every method. ``engine`` is compiled as a literal: True
-# runs the engine's own kernel (``mt.intersect``) on the float64 rays and vertex-minus-origin values, and
-# compiles away everything the other methods need; False runs ``methods.method_hit(code, ...)`` on vertices
-# and rays rounded to the method's precision, with the camera-frame vertices and the normalised point that
-# ``barycentric_2d`` reads (a second ray copy per pixel: running the engine's kernel through that form, same
-# bits, cost ~50 % on the bunny). Binning, boxes, pretests, early outs and rays are the same for all of
-# them, so the methods chart compares kernels only.
+@njit(cache=True)
+def _write_cell(pix_list, p0, m, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary):
+    """A cell's hits (its misses are written up front, by ``cast_camera``)."""
+    for q in range(m):
+        if bf[q] >= 0:
+            _write(pix_list[p0 + q], bf[q], bt[q], bu[q], bv[q], rd[q, 3], out_f, out_t, out_depth, out_bary)
 
 
-@njit(cache=True, inline="always")
-def _start_method_ray(q, wx, wy, wz, x, y, cz, rf):
-    """The ray in the method's precision, with its normalised point and camera z (``rf``)."""
-    rf[q, 0] = wx
-    rf[q, 1] = wy
-    rf[q, 2] = wz
-    rf[q, 3] = x
-    rf[q, 4] = y
-    rf[q, 5] = cz
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def cast_pinhole_tiles(verts, origin, verts_cam, faces, cand, box, zmin, lines, cell_start, cell_items, nx, ny, width,
-                       height, fx, skew, cx, fy, cy, R, cull_back, code, engine, out_f, out_t, out_depth, out_bary):
+@njit(cache=True, parallel=True)
+def cast_pinhole_tiles(verts, origin, faces, cand, box, zmin, lines, cell_start, cell_items, nx, ny, width, height,
+                       fx, skew, cx, fy, cy, R, cull_back, out_f, out_t, out_depth, out_bary):
     """Pinhole views: cells are TILE x TILE pixel tiles; each face visits the pixels inside its box.
 
-    ``verts`` are world vertices, made relative to ``origin`` on the fly (for another method: vertices
-    already relative and rounded to its precision, ``origin`` zeros of that type, and ``verts_cam`` the same
-    in the camera frame); ``cand`` maps the candidate indices of ``box``, ``zmin``, ``lines`` and
-    ``cell_items`` to face ids. Pixel rays are made on the fly by ``calib.rays`` (the same bits as
-    ``Camera.pixel_rays``). Writes every pixel of ``out_*`` (flat, row-major): the closest hit, or the miss
-    values (-1, inf, 0, 0).
+    ``verts`` are world vertices, made relative to ``origin`` on the fly; ``cand`` maps the candidate
+    indices of ``box``, ``zmin``, ``lines`` and ``cell_items`` to face ids. Pixel rays are made on the fly
+    by ``calib.rays`` (the same bits as ``Camera.pixel_rays``). Writes every pixel of ``out_*`` (flat,
+    row-major): the closest hit, or the miss values (-1, inf, 0, 0).
     """
-    literally(engine)
     max_list = _longest_run(cell_start)
     ox, oy, oz = origin[0], origin[1], origin[2]
     for row in prange(ny):
         bt, bf, bu, bv, rd = _hit_buffers(TILE * TILE)
-        rf = np.empty((TILE * TILE, 6), verts.dtype)
         lst = np.empty(max_list, np.int32)
         ty = row * TILE
         th = min(TILE, height - ty)
@@ -249,8 +246,6 @@ def cast_pinhole_tiles(verts, origin, verts_cam, faces, cand, box, zmin, lines, 
                     x, y = pixel_to_normalized(float(tx + i), float(ty + j), fx, skew, cx, fy, cy)
                     _, _, cz, wx, wy, wz = normalized_to_ray(x, y, R)
                     _start_pixel(j * TILE + i, wx, wy, wz, cz, rd, bt, bf)
-                    if not engine:
-                        _start_method_ray(j * TILE + i, wx, wy, wz, x, y, cz, rf)
             n = _sort_by_zmin(cell_items, s0, s1, zmin, lst)
             zmax_tile = np.inf
             for k in range(n):
@@ -264,10 +259,6 @@ def cast_pinhole_tiles(verts, origin, verts_cam, faces, cand, box, zmin, lines, 
                 f = cand[m]
                 zf = zmin[m] * (1.0 - EARLY_OUT_REL)
                 ax, ay, az, bx, by, bz, cx_, cy_, cz_ = _face_vertices(verts, ox, oy, oz, faces, f)
-                if not engine:
-                    pa = verts_cam[faces[f, 0]]
-                    pb = verts_cam[faces[f, 1]]
-                    pc = verts_cam[faces[f, 2]]
                 for j in range(j0, j1 + 1):
                     for i in range(i0, i1 + 1):
                         q = (j - ty) * TILE + (i - tx)
@@ -275,17 +266,13 @@ def cast_pinhole_tiles(verts, origin, verts_cam, faces, cand, box, zmin, lines, 
                             continue
                         if not pretest(lines, m, float(i), float(j)):
                             continue
-                        if engine:
-                            t, u, v = intersect(ax, ay, az, bx, by, bz, cx_, cy_, cz_,
-                                                rd[q, 0], rd[q, 1], rd[q, 2], cull_back)
-                        else:
-                            t, u, v = method_hit(code, ax, ay, az, bx, by, bz, cx_, cy_, cz_, pa, pb, pc, rf[q, 0],
-                                                 rf[q, 1], rf[q, 2], rf[q, 3], rf[q, 4], rf[q, 5], cull_back)
+                        t, u, v = intersect(ax, ay, az, bx, by, bz, cx_, cy_, cz_,
+                                            rd[q, 0], rd[q, 1], rd[q, 2], cull_back)
                         _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
             _write_tile(tx, ty, tw, th, width, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def cell_ray(q, cell_xy, cell_dcam, cell_zview, cell_dfac, R, from_dirs):
     """The ray of the ``q``-th pixel of a scattered view, in cell order: (unit world direction, its z in the
     view's frame, the factor that turns t into the depth written), made exactly as ``Camera.pixel_rays``
@@ -297,7 +284,7 @@ def cell_ray(q, cell_xy, cell_dcam, cell_zview, cell_dfac, R, from_dirs):
     return wx, wy, wz, cz, cz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _write_cell_rays(pix_list, p0, npix, bt, bf, bu, bv, dfac, out_f, out_t, out_depth, out_bary):
     """A cell's hits, depth = t times each pixel's depth factor; its misses are written up front."""
     for q in range(npix):
@@ -305,20 +292,18 @@ def _write_cell_rays(pix_list, p0, npix, bt, bf, bu, bv, dfac, out_f, out_t, out
             _write(pix_list[p0 + q], bf[q], bt[q], bu[q], bv[q], dfac[q], out_f, out_t, out_depth, out_bary)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def cast_scattered_cells(verts, origin, verts_cam, faces, cand, box, zmin, lines, cell_start, cell_items, pix_start,
-                         pix_list, cell_root, node_box, node_range, node_child, cell_uv, cell_xy, cell_dcam,
-                         cell_zview, cell_dfac, from_dirs, R, cull_back, code, engine, out_f, out_t, out_depth,
-                         out_bary):
+@njit(cache=True, parallel=True)
+def cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, cell_start, cell_items, pix_start, pix_list,
+                         cell_root, node_box, node_range, node_child, cell_uv, cell_xy, cell_dcam, cell_zview,
+                         cell_dfac, from_dirs, R, cull_back, out_f, out_t, out_depth, out_bary):
     """Scattered views: cells on the view's undistorted plane, each with its own pixels; a face is tested at
     the cell's pixels whose undistorted coordinates lie in its box, found through the cell's pixel tree
-    (``binning.pixel_trees``). Vertices, ``code`` and ``engine`` as ``cast_pinhole_tiles``.
+    (``binning.pixel_trees``).
 
     ``cell_uv`` (G, 2) holds each pixel's undistorted pixel coordinates on the view's plane, in cell order
     (``pix_list`` gives each one's image index); its ray is made by ``cell_ray`` with the camera's
     rotation ``R``. A cell reads its pixels sequentially; cells are taken CELLS_PER_CHUNK consecutive ones
     at a time."""
-    literally(engine)
     n_cells = cell_start.shape[0] - 1
     max_list = _longest_run(cell_start)
     max_pix = _longest_run(pix_start)
@@ -326,7 +311,6 @@ def cast_scattered_cells(verts, origin, verts_cam, faces, cand, box, zmin, lines
     ox, oy, oz = origin[0], origin[1], origin[2]
     for chunk in prange(n_chunks):
         bt, bf, bu, bv, rd = _hit_buffers(max_pix)
-        rf = np.empty((max_pix, 6), verts.dtype)
         dfac = np.empty(max_pix)
         lst = np.empty(max_list, np.int32)
         stack = np.empty(4 * PIXEL_TREE_DEPTH + 4, np.int64)
@@ -342,18 +326,12 @@ def cast_scattered_cells(verts, origin, verts_cam, faces, cand, box, zmin, lines
                 wx, wy, wz, zv, df = cell_ray(p0 + q, cell_xy, cell_dcam, cell_zview, cell_dfac, R, from_dirs)
                 _start_pixel(q, wx, wy, wz, zv, rd, bt, bf)
                 dfac[q] = df
-                if not engine:
-                    _start_method_ray(q, wx, wy, wz, cell_xy[p0 + q, 0], cell_xy[p0 + q, 1], zv, rf)
             n = _sort_by_zmin(cell_items, s0, s1, zmin, lst)
             for k in range(n):
                 m = lst[k]
                 f = cand[m]
                 zf = zmin[m] * (1.0 - EARLY_OUT_REL)
                 ax, ay, az, bx, by, bz, cx_, cy_, cz_ = _face_vertices(verts, ox, oy, oz, faces, f)
-                if not engine:
-                    pa = verts_cam[faces[f, 0]]
-                    pb = verts_cam[faces[f, 1]]
-                    pc = verts_cam[faces[f, 2]]
                 u0, u1, v0, v1 = box[m, 0], box[m, 1], box[m, 2], box[m, 3]
                 sp = 1
                 stack[0] = cell_root[c]
@@ -377,12 +355,8 @@ def cast_scattered_cells(verts, origin, verts_cam, faces, cand, box, zmin, lines
                             continue
                         if not pretest(lines, m, x, y):
                             continue
-                        if engine:
-                            t, u, v = intersect(ax, ay, az, bx, by, bz, cx_, cy_, cz_, rd[q, 0], rd[q, 1], rd[q, 2],
-                                                cull_back)
-                        else:
-                            t, u, v = method_hit(code, ax, ay, az, bx, by, bz, cx_, cy_, cz_, pa, pb, pc, rf[q, 0],
-                                                 rf[q, 1], rf[q, 2], rf[q, 3], rf[q, 4], rf[q, 5], cull_back)
+                        t, u, v = intersect(ax, ay, az, bx, by, bz, cx_, cy_, cz_, rd[q, 0], rd[q, 1], rd[q, 2],
+                                            cull_back)
                         _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
             _write_cell_rays(pix_list, p0, npix, bt, bf, bu, bv, dfac, out_f, out_t, out_depth, out_bary)
 
@@ -393,6 +367,124 @@ def ray_sources(sp):
     if sp.cell_dcam is None:
         return sp.cell_xy, np.zeros((0, 3)), np.zeros(0), np.zeros(0), False
     return np.zeros((0, 2)), sp.cell_dcam, sp.cell_zview, sp.cell_dfac, True
+
+
+# ------------------------------------------------------------------ the other methods, same loops
+# The two kernels below are the two above with the engine's kernel replaced by ``methods.method_hit``
+# (an integer code, one predictable branch per pair) on vertices and rays in the method's precision. The
+# default configuration (``moller_trumbore_watertight``, float64) never runs them: it keeps the kernels
+# above, so its results and its speed do not depend on the other methods existing (running the default
+# through these, same bits, costs it ~50 % on the bunny: the second ray copy and the camera-frame vertex
+# loads that ``barycentric_2d`` needs are paid by every method). One loop for both, the engine chosen by a
+# ``numba.literally`` flag, was tried and reverted: the engine's loop ran 6x slower (bunny 1280x960: 138
+# against 22 ms; 36x with numba's IR inlining), the method's array views staying in its hot loop. Every piece
+# the four loops share is one of the helpers above; binning, boxes, pretests, early outs and rays are the
+# same, so the chart compares kernels only.
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def cast_pinhole_tiles_method(verts, verts_cam, faces, cand, box, zmin, lines, cell_start, cell_items, nx, ny,
+                              width, height, fx, skew, cx, fy, cy, R, cull_back, code,
+                              out_f, out_t, out_depth, out_bary):
+    """``cast_pinhole_tiles`` with the method ``code``; ``verts``/``verts_cam`` (world axes / camera frame,
+    relative to the centre) in the method's precision, which the rays are rounded to as well."""
+    max_list = _longest_run(cell_start)
+    for row in prange(ny):
+        bt, bf, bu, bv, rd = _hit_buffers(TILE * TILE)
+        rf = np.empty((TILE * TILE, 6), verts.dtype)
+        lst = np.empty(max_list, np.int32)
+        ty = row * TILE
+        th = min(TILE, height - ty)
+        for col in range(nx):
+            c = row * nx + col
+            s0 = cell_start[c]
+            s1 = cell_start[c + 1]
+            tx = col * TILE
+            tw = min(TILE, width - tx)
+            if s0 == s1:
+                _write_tile_misses(tx, ty, tw, th, width, out_f, out_t, out_depth, out_bary)
+                continue
+            for j in range(th):
+                for i in range(tw):
+                    x, y = pixel_to_normalized(float(tx + i), float(ty + j), fx, skew, cx, fy, cy)
+                    _, _, cz, wx, wy, wz = normalized_to_ray(x, y, R)
+                    _start_pixel_method(j * TILE + i, wx, wy, wz, x, y, cz, rd, rf, bt, bf)
+            n = _sort_by_zmin(cell_items, s0, s1, zmin, lst)
+            zmax_tile = np.inf
+            for k in range(n):
+                m = lst[k]
+                done, zmax_tile = _tile_done(k, m, zmin, zmax_tile, bt, rd, tw, th)
+                if done:
+                    break
+                i0, i1, j0, j1 = _pixel_range(box, m, tx, ty, tw, th)
+                if i0 > i1 or j0 > j1:
+                    continue
+                f = cand[m]
+                zf = zmin[m] * (1.0 - EARLY_OUT_REL)
+                ax, ay, az, bx, by, bz, cx_, cy_, cz_ = _face_vertices(verts, 0.0, 0.0, 0.0, faces, f)
+                pa = verts_cam[faces[f, 0]]
+                pb = verts_cam[faces[f, 1]]
+                pc = verts_cam[faces[f, 2]]
+                for j in range(j0, j1 + 1):
+                    for i in range(i0, i1 + 1):
+                        q = (j - ty) * TILE + (i - tx)
+                        if zf > bt[q] * rd[q, 3]:
+                            continue
+                        if not pretest(lines, m, float(i), float(j)):
+                            continue
+                        t, u, v = method_hit(code, ax, ay, az, bx, by, bz, cx_, cy_, cz_, pa, pb, pc,
+                                             rf[q, 0], rf[q, 1], rf[q, 2], rf[q, 3], rf[q, 4], rf[q, 5], cull_back)
+                        _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
+            _write_tile(tx, ty, tw, th, width, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def cast_scattered_cells_method(verts, verts_cam, faces, cand, box, zmin, lines, cell_start, cell_items, pix_start,
+                                pix_list, cell_uv, cell_xy, R, cull_back, code, out_f, out_t, out_depth, out_bary):
+    """``cast_scattered_cells`` with the method ``code`` (see ``cast_pinhole_tiles_method``)."""
+    n_cells = cell_start.shape[0] - 1
+    max_list = _longest_run(cell_start)
+    max_pix = _longest_run(pix_start)
+    n_chunks = (n_cells + CELLS_PER_CHUNK - 1) // CELLS_PER_CHUNK
+    for chunk in prange(n_chunks):
+        bt, bf, bu, bv, rd = _hit_buffers(max_pix)
+        rf = np.empty((max_pix, 6), verts.dtype)
+        lst = np.empty(max_list, np.int32)
+        for c in range(chunk * CELLS_PER_CHUNK, min(n_cells, (chunk + 1) * CELLS_PER_CHUNK)):
+            s0 = cell_start[c]
+            s1 = cell_start[c + 1]
+            p0 = pix_start[c]
+            p1 = pix_start[c + 1]
+            if s0 == s1 or p0 == p1:
+                continue
+            npix = p1 - p0
+            for q in range(npix):
+                x, y = cell_xy[p0 + q, 0], cell_xy[p0 + q, 1]
+                _, _, cz, wx, wy, wz = normalized_to_ray(x, y, R)
+                _start_pixel_method(q, wx, wy, wz, x, y, cz, rd, rf, bt, bf)
+            n = _sort_by_zmin(cell_items, s0, s1, zmin, lst)
+            for k in range(n):
+                m = lst[k]
+                f = cand[m]
+                zf = zmin[m] * (1.0 - EARLY_OUT_REL)
+                ax, ay, az, bx, by, bz, cx_, cy_, cz_ = _face_vertices(verts, 0.0, 0.0, 0.0, faces, f)
+                pa = verts_cam[faces[f, 0]]
+                pb = verts_cam[faces[f, 1]]
+                pc = verts_cam[faces[f, 2]]
+                u0, u1, v0, v1 = box[m, 0], box[m, 1], box[m, 2], box[m, 3]
+                for q in range(npix):
+                    x = cell_uv[p0 + q, 0]
+                    y = cell_uv[p0 + q, 1]
+                    if x < u0 or x > u1 or y < v0 or y > v1:
+                        continue
+                    if zf > bt[q] * rd[q, 3]:
+                        continue
+                    if not pretest(lines, m, x, y):
+                        continue
+                    t, u, v = method_hit(code, ax, ay, az, bx, by, bz, cx_, cy_, cz_, pa, pb, pc,
+                                         rf[q, 0], rf[q, 1], rf[q, 2], rf[q, 3], rf[q, 4], rf[q, 5], cull_back)
+                    _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
+            _write_cell(pix_list, p0, npix, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary)
 
 
 @njit(cache=True)
@@ -599,11 +691,10 @@ def cast_camera(verts, faces, face_ok, R, K, width, height, xy=None, valid=None,
         (``moller_trumbore_watertight``) by default.
     precision : {"float64", "float32"}
         The method's arithmetic. float32 rounds the camera-relative float64 vertices and the float64 rays.
-        The default pair runs the loops compiled for the engine's kernel; any other runs the same loops
-        compiled for ``methods.method_hit``.
+        The default pair runs the default kernels; any other runs the ``*_method`` kernels, same loops.
     default_kernels : bool
-        False sends even the default pair through ``methods.method_hit`` (same bits, tested), so that a
-        comparison of methods compares kernels in one form.
+        False sends even the default pair through the ``*_method`` kernels (same bits, tested), so that a
+        comparison of methods compares kernels in one loop.
     origin : (3,) float64, optional
         The camera centre when ``verts`` are world coordinates (each vertex is made relative to it in
         float64, on the fly); the zero vector by default.
@@ -639,13 +730,10 @@ def cast_camera(verts, faces, face_ok, R, K, width, height, xy=None, valid=None,
         out_f, out_t, out_depth, out_bary = miss_outputs(n)
     R = np.ascontiguousarray(R, dtype=np.float64)
     fx, skew, cx, fy, cy = (float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2]))
-    if default:  # world vertices made relative on the fly; no camera-frame copy
-        verts_k, origin_k, verts_cam_k = verts, origin, np.zeros((1, 3))
-    else:  # the method's own copies, rounded from the float64 relative geometry
+    if not default:  # the method's own copies, rounded from the float64 relative geometry
         rel = verts - origin
-        verts_k = np.ascontiguousarray(rel, dtype=dtype)
-        origin_k = np.zeros(3, dtype=dtype)
-        verts_cam_k = np.ascontiguousarray(rel @ R.T, dtype=dtype)
+        verts_m = np.ascontiguousarray(rel, dtype=dtype)
+        verts_cam_m = np.ascontiguousarray(rel @ R.T, dtype=dtype)
     cell_items = np.zeros(0, np.int32)
     keep = np.zeros(0, np.bool_)
     cand = np.zeros(0, np.int32)
@@ -662,9 +750,13 @@ def cast_camera(verts, faces, face_ok, R, K, width, height, xy=None, valid=None,
         # pixel centres sit at integers; tile k covers [k*TILE - 0.5, (k+1)*TILE - 0.5)
         start, cell_items = bin_faces(box, keep, lines, -0.5, -0.5, float(TILE), nx, ny)
         clock.lap("bin")
-        cast_pinhole_tiles(verts_k, origin_k, verts_cam_k, faces, cand, box, zmin, lines, start, cell_items, nx, ny,
-                           width, height, fx, skew, cx, fy, cy, R, cull_back, code, default,
-                           out_f, out_t, out_depth, out_bary)
+        if default:
+            cast_pinhole_tiles(verts, origin, faces, cand, box, zmin, lines, start, cell_items, nx, ny, width, height,
+                               fx, skew, cx, fy, cy, R, cull_back, out_f, out_t, out_depth, out_bary)
+        else:
+            cast_pinhole_tiles_method(verts_m, verts_cam_m, faces, cand, box, zmin, lines, start, cell_items, nx, ny,
+                                      width, height, fx, skew, cx, fy, cy, R, cull_back, code,
+                                      out_f, out_t, out_depth, out_bary)
         clock.lap("loop")
         path = "tiles/pinhole"
     else:
@@ -684,10 +776,15 @@ def cast_camera(verts, faces, face_ok, R, K, width, height, xy=None, valid=None,
             pstart, plist = sp.pix_start, sp.pix_list
             clock.lap("bin")
             with parallel_chunksize(1):  # chunks of consecutive cells, handed out one at a time
-                cast_scattered_cells(verts_k, origin_k, verts_cam_k, faces, cand, box, zmin, lines, start, cell_items,
-                                     pstart, plist, sp.cell_root, sp.node_box, sp.node_range, sp.node_child,
-                                     sp.cell_uv, *ray_sources(sp), R if camera_R is None else camera_R, cull_back,
-                                     code, default, out_f, out_t, out_depth, out_bary)
+                if default:
+                    cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, start, cell_items, pstart,
+                                         plist, sp.cell_root, sp.node_box, sp.node_range, sp.node_child, sp.cell_uv,
+                                         *ray_sources(sp), R if camera_R is None else camera_R, cull_back,
+                                         out_f, out_t, out_depth, out_bary)
+                else:
+                    cast_scattered_cells_method(verts_m, verts_cam_m, faces, cand, box, zmin, lines, start,
+                                                cell_items, pstart, plist, sp.cell_uv, sp.cell_xy, R, cull_back,
+                                                code, out_f, out_t, out_depth, out_bary)
             clock.lap("loop")
         path = "tiles/distorted" if sp.cell_dcam is None else "tiles/directions"
     stats = {"path": path, "method": method, "precision": precision, "faces_in_view": int(keep.sum()),

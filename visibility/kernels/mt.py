@@ -44,12 +44,12 @@ EDGE_BAND = 1e-7
 INF = np.inf
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     """M-T's first half on origin-relative vertices: ``E1 = B - A``, ``E2 = C - A``, ``P = D x E2`` and
     ``det = E1 . P``. Returns (det, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz). Shared by every M-T kernel,
-    so they round alike. (These helpers take and return flat scalars: nested tuples from an inlined
-    function upset the array analysis of the ``prange`` loops that call them.)"""
+    so they round alike. (These helpers take and return flat scalars: nested tuples upset the array
+    analysis of the ``prange`` loops that call them.)"""
     e1x, e1y, e1z = bx - ax, by - ay, bz - az
     e2x, e2y, e2z = cx - ax, cy - ay, cz - az
     px = dy * e2z - dz * e2y
@@ -58,7 +58,7 @@ def mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     return e1x * px + e1y * py + e1z * pz, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def mt_solve(ax, ay, az, dx, dy, dz, inv, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz):
     """M-T's second half, Cramer's rule with ``S = -A`` and ``inv = 1 / det``: ``u = (S . P) inv``,
     ``Q = S x E1``, ``v = (D . Q) inv``, ``t = (E2 . Q) inv``. Returns (t, u, v)."""
@@ -72,7 +72,7 @@ def mt_solve(ax, ay, az, dx, dy, dz, inv, e1x, e1y, e1z, e2x, e2y, e2z, px, py, 
     return t, u, v
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def shear(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     """The watertight test's shear (Woop, Benthin and Wald 2013): kz the dominant axis of the direction,
     kx, ky the next two (cyclic), each vertex moved along D onto the plane through the origin normal to
@@ -99,13 +99,13 @@ def shear(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
             c[kx] - sx * c[kz], c[ky] - sy * c[kz], a[kz], b[kz], c[kz], dkz)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def edge_functions(a_x, a_y, b_x, b_y, c_x, c_y):
     """The unnormalised barycentrics of A, B, C: 2D cross products of the sheared edges' endpoints."""
     return c_x * b_y - c_y * b_x, a_x * c_y - a_y * c_x, b_x * a_y - b_y * a_x
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def watertight_inside(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     """Woop-Benthin-Wald inside test on origin-relative vertices; returns (inside, w_a, w_b, w_c, det)
     with the unnormalised barycentric weights of A, B, C and their sum ``det`` (sign: M-T's ``det``)."""
@@ -122,7 +122,7 @@ def watertight_inside(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     return True, wa, wb, wc, s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def intersect(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back):
     """Closest-hit test of one ray from the origin against one triangle.
 
