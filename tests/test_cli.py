@@ -314,7 +314,7 @@ def test_help_lists_every_command(capsys):
     out = capsys.readouterr().out
     for cmd in ("run", "cameras", "check"):
         assert cmd in out
-    assert "unavailable" not in out  # visibility.cli_check is wired, not the stub
+    assert "unavailable" not in out  # visibility.cli.check is wired, not the stub
 
 
 def test_python_dash_m(tmp_path):

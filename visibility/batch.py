@@ -56,9 +56,9 @@ import numpy as np
 
 from . import outputs
 from .outputs import DEPTH_SCALE_DEFAULT
-from .kernels.methods import METHODS
+from .kernels.methods import BACKFACE_MODES, METHODS, PRECISIONS
 from .mesh import Mesh, load_mesh
-from .scene import BACKFACE_MODES, Scene
+from .scene import Scene
 
 #: Bumped whenever a per-view file changes form, so resumed runs never mix old and new files.
 OUTPUT_FORMAT = 2
@@ -616,7 +616,7 @@ def run_batch(mesh, cameras, out_dir, options: BatchOptions | None = None, selec
         raise BatchError(f"backface must be one of {BACKFACE_MODES}, got {opts.backface!r}")
     if opts.method is not None and opts.method not in METHODS:
         raise BatchError(f"method must be one of {', '.join(METHODS)}, got {opts.method!r}")
-    if opts.precision not in (None, "float32", "float64"):
+    if opts.precision is not None and opts.precision not in PRECISIONS:
         raise BatchError(f"precision must be float32 or float64, got {opts.precision!r}")
     if opts.workers < 1:
         raise BatchError(f"workers must be >= 1, got {opts.workers}")

@@ -53,9 +53,7 @@ What is compared, stated once
 from __future__ import annotations
 
 import json
-import os
 import time
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,6 +61,7 @@ import cv2
 import numpy as np
 
 from .mesh import load_mesh
+from .outputs import remove_stale_temporaries, write_bytes_atomic
 from .raster import Raster, depth_step, rasterize
 from .scene import Scene
 
@@ -295,57 +294,14 @@ def _iou(a: set, b: set) -> float | None:
     return _ratio(len(a & b), len(a | b))
 
 
-def check_view(camera, mesh, backface: str = "count", scene: Scene | None = None,
-               oversample: float = 1.0) -> CheckResult:
-    """Compare ``Scene.cast`` with ``rasterize`` for one camera (see the module docstring).
-
-    Parameters
-    ----------
-    camera : calib.Camera
-    mesh : trimesh.Trimesh, Mesh, (vertices, faces) or path
-    backface : {"count", "cull"}
-    scene : Scene, optional
-        A ready scene of the same mesh, to reuse between views.
-    oversample : float
-        Passed to ``rasterize`` (distorted and direction cameras: finer canvases).
-    """
-    mesh = load_mesh(mesh) if scene is None else scene.mesh
-    scene = scene or Scene(mesh)
+def _depth_residuals(hits, camera, raster: Raster, geo: _Geometry, xy, d_cam, fe, he, same, both):
+    """|engine - rasterizer| depth on the pixels both hit with the same face where the rasterizer's depth is
+    exact (with each one's tolerance), and on every pixel both hit."""
     H, W = camera.height, camera.width
-    t0 = time.perf_counter()
-    hits = scene.cast(camera, backface=backface)
-    t1 = time.perf_counter()
-    kind = hits.depth_kind
-    if camera.rays_on_plane:
-        xy, valid = camera.undistorted_normalized()
-        d_cam = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)  # (x, y, 1): parameter = z
-        rays = (xy, valid) if camera.has_distortion else None
-    else:
-        d_cam, valid = camera.rays_cam()  # unit directions
-        rays = (d_cam, valid)
-    raster = rasterize(camera, mesh, backface=backface, oversample=oversample, rays=rays, depth_kind=kind)
-    t2 = time.perf_counter()
-
-    compared = valid.reshape(H, W) & raster.rendered
-    fe = np.where(compared, hits.face_id, -1)
-    fr = np.where(compared, raster.face_id, -1)
-    he, hr = fe >= 0, fr >= 0
-    band = edge_band(fe, fr)
-    outside = compared & ~band
-    n_cmp, n_out = int(compared.sum()), int(outside.sum())
-
-    cov_diff = compared & (he != hr)
-    both = he & hr
-    same = both & (fe == fr)
-    id_diff = both & (fe != fr)
-    disagree = cov_diff | id_diff
-
-    # -- depth on pixels both hit with the same face, where the rasterizer's depth is exact
-    geo = _Geometry(mesh, camera, raster)
     # both in float64 and of the kind the engine wrote: its distance along the unit ray, times the ray's z
     # for z-depth; the rasterizer's before its float32 rounding
     t_e = np.where(he, hits.t, 0.0)
-    if kind == "ray_distance":
+    if hits.depth_kind == "ray_distance":
         depth_e = t_e
     elif camera.rays_on_plane:
         depth_e = t_e / np.sqrt(1.0 + (xy * xy).sum(axis=1)).reshape(H, W)
@@ -357,9 +313,28 @@ def check_view(camera, mesh, backface: str = "count", scene: Scene | None = None
     resid = np.abs(ze - raster.depth_f64[dsel])
     _, cos = geo.plane_depth(fe[dsel], d_cam[dflat])
     tol = depth_tolerance(raster, ze, cos, geo.radius(fe[dsel]), pixels=dflat)
-    resid_all = np.abs(depth_e[both] - raster.depth_f64[both])
+    return resid, tol, np.abs(depth_e[both] - raster.depth_f64[both])
 
-    # -- explain every disagreement
+
+@dataclass
+class _Explained:
+    """Each disagreeing pixel (``ys``, ``xs``; engine face ``e``, rasterizer face ``r``) and its reason."""
+
+    ys: np.ndarray
+    xs: np.ndarray
+    e: np.ndarray
+    r: np.ndarray
+    resampled: np.ndarray
+    edge: np.ndarray
+    tie: np.ndarray
+    unexplained: np.ndarray
+    offset: np.ndarray
+    tol_px: float
+
+
+def _explain(scene: Scene, camera, raster: Raster, geo: _Geometry, d_cam, fe, fr, disagree, backface) -> _Explained:
+    """Explain every disagreement: the rasterizer's resampling, a sub-pixel edge, or a tie in depth."""
+    W = camera.width
     ys, xs = np.nonzero(disagree)
     flat = ys * W + xs
     e, r = fe[ys, xs], fr[ys, xs]
@@ -412,6 +387,76 @@ def check_view(camera, mesh, backface: str = "count", scene: Scene | None = None
     explained_edge &= ~resampled
     explained_tie &= ~resampled & ~explained_edge
     unexplained = ~(resampled | explained_edge | explained_tie)
+    return _Explained(ys, xs, e, r, resampled, explained_edge, explained_tie, unexplained, offset, tol_px)
+
+
+
+def _diff_image(camera, raster: Raster, valid, compared, band, he, hr, same, id_diff, ex: _Explained) -> np.ndarray:
+    """The RGB picture of where the two agree, differ, and why (``DIFF_COLOURS``)."""
+    H, W = camera.height, camera.width
+    diff = np.zeros((H, W, 3), np.uint8)
+    C = DIFF_COLOURS
+    diff[~compared & (valid.reshape(H, W) | raster.rendered)] = C["not compared (no ray in one method)"]
+    diff[same & ~band] = C["same face"]
+    diff[same & band] = C["same face, in edge band"]
+    diff[he & ~hr] = C["engine only"]
+    diff[hr & ~he] = C["rasterizer only"]
+    diff[id_diff] = C["different face"]
+    diff[ex.ys[ex.unexplained], ex.xs[ex.unexplained]] = C["unexplained disagreement"]
+    return diff
+
+
+def check_view(camera, mesh, backface: str = "count", scene: Scene | None = None,
+               oversample: float = 1.0) -> CheckResult:
+    """Compare ``Scene.cast`` with ``rasterize`` for one camera (see the module docstring).
+
+    Parameters
+    ----------
+    camera : calib.Camera
+    mesh : trimesh.Trimesh, Mesh, (vertices, faces) or path
+    backface : {"count", "cull"}
+    scene : Scene, optional
+        A ready scene of the same mesh, to reuse between views.
+    oversample : float
+        Passed to ``rasterize`` (distorted and direction cameras: finer canvases).
+    """
+    mesh = load_mesh(mesh) if scene is None else scene.mesh
+    scene = scene or Scene(mesh)
+    H, W = camera.height, camera.width
+    t0 = time.perf_counter()
+    hits = scene.cast(camera, backface=backface)
+    t1 = time.perf_counter()
+    kind = hits.depth_kind
+    if camera.rays_on_plane:
+        xy, valid = camera.undistorted_normalized()
+        d_cam = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)  # (x, y, 1): parameter = z
+        rays = (xy, valid) if camera.has_distortion else None
+    else:
+        d_cam, valid = camera.rays_cam()  # unit directions
+        rays = (d_cam, valid)
+    raster = rasterize(camera, mesh, backface=backface, oversample=oversample, rays=rays, depth_kind=kind)
+    t2 = time.perf_counter()
+
+    compared = valid.reshape(H, W) & raster.rendered
+    fe = np.where(compared, hits.face_id, -1)
+    fr = np.where(compared, raster.face_id, -1)
+    he, hr = fe >= 0, fr >= 0
+    band = edge_band(fe, fr)
+    outside = compared & ~band
+    n_cmp, n_out = int(compared.sum()), int(outside.sum())
+
+    cov_diff = compared & (he != hr)
+    both = he & hr
+    same = both & (fe == fr)
+    id_diff = both & (fe != fr)
+    disagree = cov_diff | id_diff
+
+    geo = _Geometry(mesh, camera, raster)
+    resid, tol, resid_all = _depth_residuals(hits, camera, raster, geo, xy if camera.rays_on_plane else None, d_cam,
+                                             fe, he, same, both)
+
+    ex = _explain(scene, camera, raster, geo, d_cam, fe, fr, disagree, backface)
+    ys, xs, e, r, unexplained = ex.ys, ex.xs, ex.e, ex.r, ex.unexplained
     in_band = band[ys, xs]
 
     # -- visible faces
@@ -457,29 +502,21 @@ def check_view(camera, mesh, backface: str = "count", scene: Scene | None = None
             "engine_only": _only(ce, cr), "raster_only": _only(cr, ce),
         },
         "disagreements": {
-            "pixels": int(len(flat)), "in_band": int(in_band.sum()), "outside_band": int((~in_band).sum()),
-            "resampling": int(resampled.sum()), "sub_pixel_edge": int(explained_edge.sum()),
-            "tie": int(explained_tie.sum()),
+            "pixels": int(len(ys)), "in_band": int(in_band.sum()), "outside_band": int((~in_band).sum()),
+            "resampling": int(ex.resampled.sum()), "sub_pixel_edge": int(ex.edge.sum()),
+            "tie": int(ex.tie.sum()),
             "unexplained": int(unexplained.sum()),
             "unexplained_outside_band": int((unexplained & ~in_band).sum()),
             "unexplained_pixels": [{"u": int(xs[k]), "v": int(ys[k]), "engine_face": int(e[k]),
                                     "raster_face": int(r[k])} for k in np.flatnonzero(unexplained)[:MAX_LISTED_PIXELS]],
-            "edge_eps_px": tol_px, "max_sample_offset_px": float(offset.max()) if offset.size else 0.0,
+            "edge_eps_px": ex.tol_px, "max_sample_offset_px": float(ex.offset.max()) if ex.offset.size else 0.0,
         },
         "raster": {k: (list(v) if isinstance(v, tuple) else v) for k, v in raster.stats.items()},
         "timing": {"engine_s": t1 - t0, "raster_s": t2 - t1, "compare_s": time.perf_counter() - t2},
     }
 
-    diff = np.zeros((H, W, 3), np.uint8)
-    C = DIFF_COLOURS
-    diff[~compared & (valid.reshape(H, W) | raster.rendered)] = C["not compared (no ray in one method)"]
-    diff[same & ~band] = C["same face"]
-    diff[same & band] = C["same face, in edge band"]
-    diff[he & ~hr] = C["engine only"]
-    diff[hr & ~he] = C["rasterizer only"]
-    diff[id_diff] = C["different face"]
-    diff[ys[unexplained], xs[unexplained]] = C["unexplained disagreement"]
-    report["diff_legend"] = {k: list(v) for k, v in C.items()}
+    report["diff_legend"] = {k: list(v) for k, v in DIFF_COLOURS.items()}
+    diff = _diff_image(camera, raster, valid, compared, band, he, hr, same, id_diff, ex)
     return CheckResult(report, hits, raster, diff)
 
 
@@ -494,30 +531,16 @@ def check(camera, mesh, backface: str = "count") -> dict:
     return check_view(camera, mesh, backface).report
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to a unique temporary name beside ``path`` (permissions from the umask), then move it
-    into place with ``os.replace``: readers see the old file or the new one, never part of one."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp")
-    try:
-        with open(tmp, "xb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def write_check(result: CheckResult, out_dir, view: str) -> Path:
     """Write ``out_dir/<view>/check.json`` and ``out_dir/<view>/diff.png`` (each to a temporary name, then
-    moved into place); returns the view's folder."""
+    moved into place, as ``visibility run`` writes; the temporaries an interrupted check left are swept
+    first); returns the view's folder."""
     folder = Path(out_dir) / view
     folder.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(folder)
     ok, png = cv2.imencode(".png", result.diff[..., ::-1])
     if not ok:
         raise RuntimeError("cannot encode diff.png")
-    _write_atomic(folder / "diff.png", png.tobytes())
-    _write_atomic(folder / "check.json", (json.dumps(result.report, indent=2) + "\n").encode())
+    write_bytes_atomic(folder / "diff.png", png.tobytes())
+    write_bytes_atomic(folder / "check.json", (json.dumps(result.report, indent=2) + "\n").encode())
     return folder

@@ -91,6 +91,7 @@ import numpy as np
 
 from calib import conventions
 
+from .kernels.methods import BACKFACE_MODES
 from .mesh import load_mesh
 
 #: Environment variable through which PyOpenGL picks its platform.
@@ -128,7 +129,6 @@ MAX_CACHED_FRAMEBUFFERS = 4
 #: Renderers kept, keyed by size, for a platform that draws into a buffer of fixed size (OSMesa).
 MAX_CACHED_RENDERERS = 4
 
-BACKFACE_MODES = ("count", "cull")
 
 
 class RasterUnavailable(RuntimeError):

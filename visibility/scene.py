@@ -19,7 +19,7 @@ from .hits import Hits, RayHits
 from .kernels import methods
 from .mesh import Mesh, load_mesh
 
-BACKFACE_MODES = ("count", "cull")
+BACKFACE_MODES = methods.BACKFACE_MODES
 
 #: When camera views may build the BVH (``Scene(bvh=...)``): "auto", once the views that wanted it have
 #: cost as much beyond its estimate as its build (ski rental: never more than twice the better of building

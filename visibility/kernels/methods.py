@@ -76,6 +76,8 @@ METHODS = {
     "watertight": 5,
 }
 PRECISIONS = ("float32", "float64")
+#: What a back face is to every caster and the rasterizer: hit like any face, or passed through.
+BACKFACE_MODES = ("count", "cull")
 #: The engine's own kernel (``mt.intersect``); with float64 it runs the unchanged default tile kernels.
 DEFAULT_METHOD = "moller_trumbore_watertight"
 #: The float64 watertight test: the reference every method is compared with in the chart.

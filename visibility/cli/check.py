@@ -4,15 +4,15 @@
 ``DIR/<view>/diff.png`` for each view (view names and selection as ``visibility run``) and prints one line
 per view, naming the kind of depth compared (z, or the ray distance for cameras that see past 90 degrees).
 Exit status 0 when every view was checked, 2 on bad input or when no headless OpenGL platform
-works (one line ``visibility: error: ...`` on stderr).
+works (raised, and mapped to the one line ``visibility: error: ...`` by ``visibility.cli.main``).
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 
-from .cli import _scale  # the same (0, 16] factor as `visibility run --scale`
+from ..kernels.methods import BACKFACE_MODES
+from .args import scale
 
 
 def add_check_parser(subparsers) -> argparse.ArgumentParser:
@@ -30,11 +30,11 @@ def add_check_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--format", help="calibration format (detected from the content when omitted)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--views", nargs="+", metavar="NAME", help="only these views (calibration or directory names)")
-    p.add_argument("--backface", choices=("count", "cull"), default="count",
+    p.add_argument("--backface", choices=BACKFACE_MODES, default="count",
                    help="back faces are hit (count, default) or ignored (cull), by both methods")
-    p.add_argument("--scale", type=_scale, default=1.0,
+    p.add_argument("--scale", type=scale, default=1.0,
                    help="check at this fraction of each camera's resolution (K scaled; default 1)")
-    p.add_argument("--oversample", type=_scale, default=1.0,
+    p.add_argument("--oversample", type=scale, default=1.0,
                    help="distorted and wide cameras: finer rasterizer canvases, this many times the default "
                    "(default 1)")
     p.set_defaults(func=run_check)
@@ -45,43 +45,30 @@ def add_check_parser(subparsers) -> argparse.ArgumentParser:
 DEPTH_KIND_WORDS = {"z": "z", "ray_distance": "ray distance"}
 
 
-def _error(message: str) -> int:
-    print(f"visibility: error: {message}", file=sys.stderr)
-    return 2
-
-
 def run_check(args) -> int:
-    """Run ``visibility check`` for parsed ``args``; 0 on success, 2 on bad input or no OpenGL."""
+    """Run ``visibility check`` for parsed ``args``; 0 on success. Bad input and a missing headless OpenGL
+    raise (``calib.InputError``, ``raster.RasterUnavailable``), before any view is cast."""
     from calib import CalibrationError, load_cameras
 
-    from .batch import BatchError, make_views
-    from .check import check_view, write_check
-    from .mesh import MeshError, load_mesh
-    from .raster import RasterUnavailable, ensure_available
-    from .scene import Scene
+    from ..batch import BatchError, make_views
+    from ..check import check_view, write_check
+    from ..mesh import load_mesh
+    from ..raster import ensure_available
+    from ..scene import Scene
 
+    cameras = load_cameras(args.calib, args.format)
     try:
-        cameras = load_cameras(args.calib, args.format)
-        try:
-            views = make_views(cameras, args.views)
-        except BatchError as exc:
-            raise CalibrationError(str(exc), args.calib) from None
-        mesh = load_mesh(args.mesh)
-        ensure_available()  # fail before any work when there is no headless OpenGL
-    except (CalibrationError, MeshError, RasterUnavailable) as exc:
-        return _error(str(exc))
+        views = make_views(cameras, args.views)
+    except BatchError as exc:
+        raise CalibrationError(str(exc), args.calib) from None
+    mesh = load_mesh(args.mesh)
+    ensure_available()  # fail before any work when there is no headless OpenGL
 
     scene = Scene(mesh, backface=args.backface)
     for view in views:
         camera = view.camera if args.scale == 1.0 else view.camera.scaled(args.scale)
-        try:
-            result = check_view(camera, mesh, backface=args.backface, scene=scene, oversample=args.oversample)
-        except RasterUnavailable as exc:
-            return _error(str(exc))
-        try:
-            write_check(result, args.out, view.name)
-        except OSError as exc:
-            return _error(f"{exc.filename or args.out}: {exc.strerror or exc}")
+        result = check_view(camera, mesh, backface=args.backface, scene=scene, oversample=args.oversample)
+        write_check(result, args.out, view.name)
         r = result.report
         fid, cov, d = r["face_id"], r["coverage"], r["disagreements"]
         out_id = fid["outside_band"]["agreement"]

@@ -1,6 +1,5 @@
-"""``visibility convert`` and the calibration-reader options the other commands share (``--images``,
-``--image-size``, ``--world``). Argument parsing and file writing only: reading is ``calib.readers``,
-the output formats are ``calib.writers`` and ``calib.readers.colmap``.
+"""``visibility convert``: argument parsing and file writing only (reading is ``calib.readers``, the output
+formats are ``calib.writers`` and ``calib.readers.colmap``).
 
 Every output is written to a temporary name in its own folder and renamed over the final one, so an
 interrupted conversion leaves the old output or the new one, never half of one.
@@ -12,55 +11,14 @@ import os
 import shutil
 from pathlib import Path
 
+from .args import add_reader_arguments, reader_options
+
 #: The file written when ``OUTPUT`` is a folder, per target that writes one file.
 DEFAULT_NAMES = {"nerf": "transforms.json", "opencv": "calibration.yml"}
 
 
-def _image_size(text: str) -> int:
-    import argparse
-
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of pixels, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def add_reader_arguments(parser, images: bool = True) -> None:
-    """The reader options of ``calib.readers.load_cameras`` as command-line arguments."""
-    from calib.readers.opensfm import WORLDS
-
-    if images:
-        parser.add_argument("--images", metavar="DIR",
-                            help="folder of the photos, for formats that take image sizes from them (Bundler, "
-                                 "RealityCapture, OpenMVS with a normalised K)")
-    parser.add_argument("--image-size", nargs=2, type=_image_size, metavar=("W", "H"),
-                        help="image size of every view when the photos are absent (Bundler, RealityCapture, OpenMVS)")
-    parser.add_argument("--world", choices=WORLDS, default=None,
-                        help="OpenSfM / OpenDroneMap: the file's frame (default), ODM's full UTM coordinates, "
-                             "or ECEF from reference_lla.json")
-
-
-def reader_options(args, calib_path, images_for_overlays: bool = False) -> dict:
-    """The reader options given on the command line for ``calib_path``.
-
-    ``--images`` of ``visibility run`` is the folder of the overlays' photos; it is passed to the reader
-    too when the format takes it (``images_for_overlays``), and otherwise not.
-    """
-    from calib.readers import FORMATS, detect_format
-
-    options = {"image_size": tuple(args.image_size) if args.image_size else None, "world": args.world}
-    if getattr(args, "images", None) is not None:
-        if not images_for_overlays:
-            options["images"] = args.images
-        elif "images" in getattr(FORMATS.get(args.format or detect_format(calib_path)), "OPTIONS", ()):
-            options["images"] = args.images
-    return options
-
-
 def add_convert_parser(sub):
+    """Add ``convert`` to ``sub`` (from ``ArgumentParser.add_subparsers``)."""
     from calib.readers import FORMATS
     from calib.writers import TARGETS
 
@@ -76,6 +34,7 @@ def add_convert_parser(sub):
     parser.add_argument("--format", choices=tuple(FORMATS),
                         help="input format (detected from the content when omitted)")
     add_reader_arguments(parser)
+    parser.set_defaults(func=run_convert)
     return parser
 
 
@@ -98,7 +57,7 @@ def run_convert(args) -> int:
     from calib.readers import detect_format
     from calib.writers import nerf_transforms_bytes, opencv_storage_bytes
 
-    from .outputs import write_bytes_atomic
+    from ..outputs import write_bytes_atomic
 
     cameras = load_cameras(args.input, args.format, **reader_options(args, args.input))
     output = Path(args.output)
