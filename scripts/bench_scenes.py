@@ -149,7 +149,7 @@ def round_robin(fns, repeat):
 def box_pairs_per_pixel(scene, camera):
     """(face, pixel) pairs that pass the box test, per pixel: the work the tile path's pixel loop faces
     before its pretests and early outs (from the same culling and regions as the cast)."""
-    from visibility.accel import frustum, tiles
+    from visibility.accel import frustum, views
 
     K = camera.K
     fx, skew, cx, fy, cy = K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]
@@ -157,7 +157,7 @@ def box_pairs_per_pixel(scene, camera):
         xy, valid, sp = scene._undistorted_grid(camera)
         rect = sp.rect
     else:
-        rect = tiles.pinhole_rect(camera.width, camera.height)
+        rect = views.pinhole_rect(camera.width, camera.height)
     cand = frustum.cull_faces(scene.mesh.vertices, camera.center, scene.mesh.faces, scene.face_ok, camera.R,
                               fx, skew, cx, fy, cy, rect)
     box, _, keep, _ = frustum.face_regions(scene.mesh.vertices, camera.center, scene.mesh.faces, cand,
@@ -247,12 +247,12 @@ def run_scene(name, repeat, quick):
 def closeup_vs_subset(sc, scene, repeat):
     """The close-up against the same view of only the faces it sees (the faces left after culling)."""
     from visibility import Scene
-    from visibility.accel import frustum, tiles
+    from visibility.accel import frustum, views
 
     cam = sc.cameras[0]
     K = cam.K
     cand = frustum.cull_faces(scene.mesh.vertices, cam.center, scene.mesh.faces, scene.face_ok, cam.R,
-                              K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2], tiles.pinhole_rect(cam.width, cam.height))
+                              K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2], views.pinhole_rect(cam.width, cam.height))
     sub = Scene((sc.vertices, sc.faces[cand]))
     best = round_robin({"full": lambda: scene.cast(cam), "subset": lambda: sub.cast(cam)}, repeat)
     same = np.array_equal(np.where(sub.cast(cam).face_id >= 0, cand[np.maximum(sub.cast(cam).face_id, 0)], -1),

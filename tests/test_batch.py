@@ -303,8 +303,10 @@ def test_ctrl_c_stops_with_status_130_and_resumes(tmp_path, fox_local, cow_path,
     cmd = [sys.executable, "-m", "visibility", "run", "--mesh", str(cow_path), "--calib", str(fox_path),
            "--scale", str(SCALE), "--out", str(target), "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # Interrupted as soon as the run has made its output folder (inside main: the one-line message is
+    # due), not at the first finished view: 67 small views finish within a few polls of each other.
     deadline = time.monotonic() + 900  # a cold numba cache compiles first
-    while time.monotonic() < deadline and proc.poll() is None and not list(target.glob(f"*/{outputs.DONE_NAME}")):
+    while time.monotonic() < deadline and proc.poll() is None and not target.exists():
         time.sleep(0.002)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)

@@ -18,7 +18,7 @@ import calib
 from calib import Camera
 from helpers import assert_matches_reference, assert_paths_agree, pinhole, unit_mesh
 from visibility import Scene, zoo
-from visibility.accel import central, frustum, tiles
+from visibility.accel import central, frustum, views
 
 
 def _scaled_distortion(calib_dir, name, width):
@@ -234,7 +234,7 @@ def test_face_regions_contain_every_pixel_that_hits(mesh_dir):
     rays = scene.cast_rays(o, d)
     assert rays.hit.all()
     K = cam.K
-    rect = tiles.pinhole_rect(cam.width, cam.height)
+    rect = views.pinhole_rect(cam.width, cam.height)
     args = (cam.K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2], rect)
     cand = frustum.cull_faces(scene.mesh.vertices, cam.center, scene.mesh.faces, scene.face_ok, cam.R, *args)
     box, zmin, keep, lines = frustum.face_regions(scene.mesh.vertices, cam.center, scene.mesh.faces, cand,

@@ -637,9 +637,10 @@ def test_float32_far_beyond_the_rule_is_wrong(mesh_dir):
 
 
 def test_default_precision_is_float64_on_both_sides_of_the_rule(mesh_dir):
-    """float32 is not faster here (methods.FLOAT32_FASTER, measured), so the default never takes it."""
+    """float32 is not faster here (methods.DEFAULT_PRECISION, measured), so the default never takes it,
+    even where float32_suffices."""
     from visibility.kernels import methods as M
-    assert M.FLOAT32_FASTER is False
+    assert M.DEFAULT_PRECISION == "float64"
     for size, eye, f_factor in ((1.0, (0.5, -1.6, 0.4), 1.2), (1e-4, (0.0, -1e3, 0.0), 1.2e7)):
         v, f = unit_mesh(mesh_dir / "cow.obj", size=size)
         cam = pinhole(32, 24, f_factor).look_at(eye, (0, 0, 0))

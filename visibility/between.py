@@ -81,7 +81,7 @@ def _in_image(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
 def _view_candidates(scene, camera) -> np.ndarray:
     """(M,) int64 faces that may lie in the view: ``cull_faces`` for planar cameras, all faces otherwise."""
     from .accel.frustum import cull_faces
-    from .accel.tiles import pinhole_rect
+    from .accel.views import pinhole_rect
 
     mesh = scene.mesh
     if not camera.is_planar:

@@ -1,10 +1,12 @@
-"""The result types: per-image ``Hits`` and per-ray ``RayHits``."""
+"""The result types: per-image ``Hits`` and per-ray ``RayHits``; ``face_pixel_counts``, the visible faces
+of a face-id image."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 
 @dataclass
@@ -71,3 +73,28 @@ class Hits:
     def depth_kind(self) -> str:
         """What ``depth`` holds: ``"z"`` (along the optical axis) or ``"ray_distance"``."""
         return self.stats.get("depth_kind", "z")
+
+
+# ------------------------------------------------------------------------------ visible faces
+@njit(cache=True)
+def _count_by_face(face_id, n_faces):
+    counts = np.zeros(n_faces, np.int64)
+    for p in range(face_id.shape[0]):
+        f = face_id[p]
+        if f >= 0:
+            counts[f] += 1
+    faces = np.nonzero(counts)[0]
+    return faces.astype(np.int64), counts[faces]
+
+
+#: Above this many faces per pixel, visible faces are counted by sorting the pixels' face ids rather than
+#: by a count per face (which would cost more to clear and scan than the image has pixels).
+COUNT_BY_SORT_FACES_PER_PIXEL = 4
+
+
+def face_pixel_counts(face_id, n_faces):
+    """Sorted visible face ids (int64) and their pixel counts from a flat face-id image."""
+    if n_faces <= COUNT_BY_SORT_FACES_PER_PIXEL * face_id.shape[0]:
+        return _count_by_face(face_id, n_faces)
+    faces, counts = np.unique(face_id[face_id >= 0], return_counts=True)
+    return faces.astype(np.int64), counts.astype(np.int64)

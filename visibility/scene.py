@@ -13,9 +13,10 @@ import time
 
 import numpy as np
 
-from .accel import central, tiles
+from .accel import central
+from .accel.views import scattered_pixels
 from .accel.bvh import BVH
-from .hits import Hits, RayHits
+from .hits import Hits, RayHits, face_pixel_counts
 from .kernels import methods
 from .mesh import Mesh, load_mesh
 
@@ -134,7 +135,7 @@ class Scene:
             Ray/triangle method (``visibility.kernels.methods.METHODS``); the engine's own,
             ``moller_trumbore_watertight``, by default.
         precision : {"float64", "float32"}, optional
-            The method's arithmetic; by default ``methods.default_precision`` (see README, "Ray/triangle methods").
+            The method's arithmetic; by default ``methods.DEFAULT_PRECISION`` (see README, "Ray/triangle methods").
         path : {"tiles", "bvh"}, optional
             Force the engine's path for this view; by default ``visibility.accel.central.choose_path`` picks
             the faster one from the faces left after culling per pixel ray (the same bits either way). When
@@ -167,12 +168,12 @@ class Scene:
                 xy = valid = scattered = None
             invalid = 0 if valid is None else int((~valid).sum())
             t1 = time.perf_counter()
-            precision = precision or methods.default_precision(self.mesh, self.face_ok, camera)
+            precision = precision or methods.DEFAULT_PRECISION
             face_id, t, depth, bary, stats = central.cast_camera(
                 self.mesh.vertices, self.mesh.faces, self.face_ok, camera.R, camera.K, camera.width,
                 camera.height, camera.center, xy, valid, cull_back, method, precision, bvh=bvh, build_bvh=build,
                 path=path, scattered=scattered)
-        visible, counts = tiles.face_pixel_counts(face_id, self.n_faces)
+        visible, counts = face_pixel_counts(face_id, self.n_faces)
         t2 = time.perf_counter()
         if stats["path_wanted"] == "bvh" and stats["path"].startswith("tiles") and self.bvh_mode == "auto":
             # ski rental: add this view's estimated saving, until the views that wanted it pay for a build
@@ -197,7 +198,7 @@ class Scene:
         grid = self._grids.get(key)
         if grid is None:
             xy, valid = camera.undistorted_normalized()
-            grid = xy, valid, tiles.scattered_pixels(xy, valid, camera.K)
+            grid = xy, valid, scattered_pixels(xy, valid, camera.K)
             if len(self._grids) >= GRID_CACHE_ENTRIES:
                 self._grids.pop(next(iter(self._grids)))
             self._grids[key] = grid

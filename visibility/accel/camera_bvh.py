@@ -146,7 +146,7 @@ def cast_pinhole(bvh, origin, R, fx, skew, cx, fy, cy, width, height, cull_back,
 
 def cast_scattered(bvh, origin, R, fx, skew, cx, fy, cy, sp, camera_R, cull_back, out_f, out_t, out_depth,
                    out_bary):
-    """The valid pixels of a scattered view ``sp`` (``tiles.ScatteredPixels``) through ``bvh``, cell after
+    """The valid pixels of a scattered view ``sp`` (``views.ScatteredPixels``) through ``bvh``, cell after
     cell: ``R`` and ``fx .. cy`` are the view's (its cells' frusta), ``camera_R`` the camera's (its rays,
     ``tiles.cell_ray``). Writes their hits into ``out_*``, which must hold the miss values already."""
     sources = ray_sources(sp)

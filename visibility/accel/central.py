@@ -22,6 +22,7 @@ import numpy as np
 
 from ..kernels.methods import DEFAULT_METHOD
 from . import bvh_cull, camera_bvh, tiles
+from .views import pinhole_rect, scattered_directions, scattered_pixels
 from .frustum import cull_faces
 
 PATHS = ("tiles", "bvh")
@@ -42,7 +43,7 @@ def faces_after_cull(vertices, faces, face_ok, R, K, width, height, origin) -> i
     R = np.ascontiguousarray(R, dtype=np.float64)
     fx, skew, cx, fy, cy = (float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2]))
     return int(len(cull_faces(vertices, np.ascontiguousarray(origin, dtype=np.float64), faces, face_ok, R, fx, skew,
-                              cx, fy, cy, tiles.pinhole_rect(width, height))))
+                              cx, fy, cy, pinhole_rect(width, height))))
 
 
 def cast_camera(vertices, faces, face_ok, R, K, width, height, origin, xy=None, valid=None, cull_back=False,
@@ -74,8 +75,8 @@ def cast_camera(vertices, faces, face_ok, R, K, width, height, origin, xy=None, 
         either, views the rule would send to the BVH take the tile path (``stats["path_wanted"]`` says so).
     path : {"tiles", "bvh"}, optional
         Force a path; by default ``choose_path`` decides.
-    scattered : tiles.ScatteredPixels, optional
-        ``tiles.scattered_pixels(xy, valid, K)``, when the caller keeps it (it depends on the intrinsics
+    scattered : views.ScatteredPixels, optional
+        ``views.scattered_pixels(xy, valid, K)``, when the caller keeps it (it depends on the intrinsics
         only).
 
     Returns
@@ -86,7 +87,7 @@ def cast_camera(vertices, faces, face_ok, R, K, width, height, origin, xy=None, 
     if path is not None and path not in PATHS:
         raise ValueError(f"path must be one of {PATHS}, got {path!r}")
     if xy is not None and scattered is None:
-        scattered = tiles.scattered_pixels(xy, valid, K)
+        scattered = scattered_pixels(xy, valid, K)
     n = width * height
     outs = None if xy is None else tiles.miss_outputs(n)
     out, stats = _cast_view(vertices, faces, face_ok, R, K, R, width, height, origin, scattered, cull_back, method,
@@ -152,7 +153,7 @@ def assign_views(dirs_cam: np.ndarray, valid: np.ndarray, max_angle: float) -> l
 
 def direction_views(dirs_cam, valid, max_angle, focal, distance):
     """The planar views a camera whose rays are unit directions is cast through: [(name, camera-to-view
-    rotation (3, 3), tiles.ScatteredPixels)], every valid pixel in exactly one of them (``assign_views``).
+    rotation (3, 3), views.ScatteredPixels)], every valid pixel in exactly one of them (``assign_views``).
     ``focal`` (pixels per unit of the view planes) makes a view pixel about a camera pixel; ``distance``
     makes the depth written the ray distance."""
     dirs_cam = np.ascontiguousarray(dirs_cam, dtype=np.float64)
@@ -160,7 +161,7 @@ def direction_views(dirs_cam, valid, max_angle, focal, distance):
     for name, R_face, pixels in assign_views(dirs_cam, valid, max_angle):
         mine = np.zeros(len(dirs_cam), bool)
         mine[pixels] = True
-        views.append((name, R_face, tiles.scattered_directions(dirs_cam, mine, R_face, focal, distance)))
+        views.append((name, R_face, scattered_directions(dirs_cam, mine, R_face, focal, distance)))
     return views
 
 
@@ -206,7 +207,7 @@ def _cast_view(vertices, faces, face_ok, R, K, camera_R, width, height, origin, 
     origin = np.ascontiguousarray(origin, dtype=np.float64)
     fx, skew, cx, fy, cy = (float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2]))
     if scattered is None:
-        rect = tiles.pinhole_rect(width, height)
+        rect = pinhole_rect(width, height)
         rays = width * height
     else:
         rect = scattered.rect

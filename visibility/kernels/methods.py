@@ -66,14 +66,16 @@ from numba.extending import overload
 from .floats import U32
 from .mt import edge_functions, intersect, mt_det, mt_solve, shear
 
-#: The methods and their codes inside the kernels (a predictable branch per ray/triangle pair).
+#: Each method's code inside the kernels (compile-time constants: a predictable branch per ray/triangle pair).
+MT_WATERTIGHT, MT, MT_EPS, PLANE, BARYCENTRIC_2D, WATERTIGHT = range(6)
+#: The methods by name, as the API and the CLI take them.
 METHODS = {
-    "moller_trumbore_watertight": 0,
-    "moller_trumbore": 1,
-    "moller_trumbore_eps": 2,
-    "plane": 3,
-    "barycentric_2d": 4,
-    "watertight": 5,
+    "moller_trumbore_watertight": MT_WATERTIGHT,
+    "moller_trumbore": MT,
+    "moller_trumbore_eps": MT_EPS,
+    "plane": PLANE,
+    "barycentric_2d": BARYCENTRIC_2D,
+    "watertight": WATERTIGHT,
 }
 PRECISIONS = ("float32", "float64")
 #: What a back face is to every caster and the rasterizer: hit like any face, or passed through.
@@ -287,21 +289,21 @@ def method_hit(code, ax, ay, az, bx, by, bz, cx, cy, cz, pa, pb, pc, dx, dy, dz,
     t, u, v : float64
         ``t = inf`` on a miss.
     """
-    if code == 0:
+    if code == MT_WATERTIGHT:
         if isinstance_f64(dx):
             return intersect(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back)
         t, u, v = moller_trumbore_watertight_f32(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back)
-    elif code == 1:
+    elif code == MT:
         t, u, v, _ = moller_trumbore(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back, like(dx, 0.0))
-    elif code == 2:
+    elif code == MT_EPS:
         t, u, v, _ = moller_trumbore(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back,
                                      like(dx, MT_PAPER_EPS))
-    elif code == 3:
+    elif code == PLANE:
         t, u, v = plane(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back)
-    elif code == 4:
+    elif code == BARYCENTRIC_2D:
         t, u, v = barycentric_2d(pa[0], pa[1], pa[2], pb[0], pb[1], pb[2], pc[0], pc[1], pc[2], x, y, ray_z,
                                  cull_back)
-    else:
+    else:  # WATERTIGHT
         t, u, v = watertight(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back)
     return np.float64(t), np.float64(u), np.float64(v)
 
@@ -342,13 +344,13 @@ def method_pairs(code, a, b, c, pa, pb, pc, d, xy, ray_z, cull_back):
 
 
 # ------------------------------------------------------------------- model no more than the scene needs
-#: Measured on this project's 2-core machines (README.md (section "Ray/triangle methods")): float32 is no faster than float64, in the
-#: engine (same Mrays per CPU-second within noise) or in the kernels alone (same pairs/s, single thread):
-#: numba emits scalar code, and a scalar float32 multiply costs what a float64 one does. The float32 variants
-#: also fail stability cases float64 passes (grazing depth, slivers, tiny far triangles). So the default
-#: stays float64 everywhere; ``float32_suffices`` is the rule that would decide if this ever changed, and
-#: tells a user who asks for float32 whether the scene allows it.
-FLOAT32_FASTER = False
+#: The precision ``Scene.cast`` uses when none is asked for. Measured on this project's 2-core machines
+#: (README.md, section "Ray/triangle methods"): float32 is no faster than float64, in the engine (same Mrays
+#: per CPU-second within noise) or in the kernels alone (same pairs/s, single thread): numba emits scalar
+#: code, and a scalar float32 multiply costs what a float64 one does. The float32 variants also fail
+#: stability cases float64 passes (grazing depth, slivers, tiny far triangles). So the default is float64
+#: everywhere; ``float32_suffices`` tells a user who asks for float32 whether the scene allows it.
+DEFAULT_PRECISION = "float64"
 #: float32 is accurate enough when rounding the rays and the camera-relative vertices moves an image point
 #: by at most this many pixels ...
 FLOAT32_PIXEL_TOL = 1e-3
@@ -397,14 +399,3 @@ def float32_suffices(verts_rel, faces, face_ok, focal_px) -> bool:
     triangle within ``FLOAT32_SHAPE_TOL`` of its height (see ``float32_error_bounds``)."""
     b = float32_error_bounds(verts_rel, faces, face_ok, focal_px)
     return bool(b["pixel_px"] <= FLOAT32_PIXEL_TOL and b["shape"] <= FLOAT32_SHAPE_TOL)
-
-
-def default_precision(mesh, face_ok, camera) -> str:
-    """The precision ``Scene.cast`` uses when none is asked for: the cheapest one that keeps the accuracy.
-    float32 only if it were faster (``FLOAT32_FASTER``, measured: it is not) and the scene allows it
-    (``float32_suffices`` on ``mesh``'s vertices relative to the camera); float64 otherwise, which today
-    is always."""
-    if not FLOAT32_FASTER:
-        return "float64"
-    verts_rel = mesh.relative_to(camera.center)
-    return "float32" if float32_suffices(verts_rel, mesh.faces, face_ok, max(camera.fx, camera.fy)) else "float64"
