@@ -302,7 +302,10 @@ def test_ctrl_c_stops_with_status_130_and_resumes(tmp_path, fox_local, cow_path,
     target = tmp_path / "interrupted"
     cmd = [sys.executable, "-m", "visibility", "run", "--mesh", str(cow_path), "--calib", str(fox_path),
            "--scale", str(SCALE), "--out", str(target), "--quiet"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # SIGINT back to its default in the child: a runner started in the background (a non-interactive
+    # shell's `&`) ignores it, and Python then installs no KeyboardInterrupt handler
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # Interrupted as soon as the run has made its output folder (inside main: the one-line message is
     # due), not at the first finished view: 67 small views finish within a few polls of each other.
     deadline = time.monotonic() + 900  # a cold numba cache compiles first
