@@ -22,10 +22,12 @@ def unit_mesh(path, size=1.0):
     return (m.vertices - (lo + hi) / 2) * (size / (hi - lo).max()), m.faces
 
 
-def pinhole(width, height, f_factor=1.2):
-    """A pinhole camera with f = f_factor * width and the principal point at the image centre."""
+def pinhole(width, height, f_factor=1.2, cx=None, cy=None):
+    """A pinhole camera with f = f_factor * width and the principal point at the image centre (or cx, cy)."""
     f = f_factor * width
-    return Camera([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1]], width=width, height=height)
+    cx = (width - 1) / 2 if cx is None else cx
+    cy = (height - 1) / 2 if cy is None else cy
+    return Camera([[f, 0, cx], [0, f, cy], [0, 0, 1]], width=width, height=height)
 
 
 def plain_barycentrics(o, d, tri):

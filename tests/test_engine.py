@@ -12,25 +12,11 @@ from visibility import Scene
 from visibility.accel import tiles
 from visibility.kernels import cases, mt
 from visibility.kernels.reference import closest_hits, mt_all_pairs
-from visibility.mesh import load_mesh
+from helpers import TIE_REL, pinhole, unit_mesh
 
-#: Two faces "tie" for a ray when they are hit within this relative distance of each other: they share
-#: the hit point (an edge or a vertex), and which one is reported depends on the tie rule only.
-TIE_REL = 1e-9
 
 CLOSED_MESHES = ["cow.obj", "fandisk.obj", "homer.obj", "nefertiti.obj", "rocker-arm.obj"]
 GEO_OFFSET = np.array([5e5, 5e6, 100.0])
-
-
-def unit_mesh(path, size=1.0):
-    m = load_mesh(path)
-    lo, hi = m.bounds
-    return (m.vertices - (lo + hi) / 2) * (size / (hi - lo).max()), m.faces
-
-
-def pinhole(width, height, f_factor=1.2):
-    f = f_factor * width
-    return Camera([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1]], width=width, height=height)
 
 
 def toy_scene():

@@ -22,13 +22,14 @@ import trimesh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from conftest import data_dir  # noqa: E402  (first: it sets the numba cache before numba loads)
 from calib import Camera  # noqa: E402
 from visibility import Scene  # noqa: E402
 from visibility.accel import tiles  # noqa: E402
 from visibility.kernels import cases  # noqa: E402
 from visibility.kernels.methods import DEFAULT_METHOD, METHODS, PRECISIONS, dtype_of, method_pairs  # noqa: E402
 from visibility.kernels.reference import closest_hits  # noqa: E402
-from visibility.mesh import load_mesh  # noqa: E402
+from helpers import pinhole, unit_mesh  # noqa: E402
 
 CONFIGS = [(m, p) for m in METHODS for p in PRECISIONS]
 DEFAULT = (DEFAULT_METHOD, "float64")
@@ -74,24 +75,6 @@ CASES = [
 #: Cases of cameras whose rays are unit directions: only the engine's own kernel runs on them (the other
 #: methods run in the planar loops only), so only the default configuration is measured.
 DEFAULT_ONLY = {"wide_fisheye", "wide_pano"}
-
-
-def data_dir() -> Path:
-    import os
-    return Path(os.environ.get("VISIBILITY_DATA", ROOT.parent / "shared" / "data"))
-
-
-def unit_mesh(path, size=1.0):
-    m = load_mesh(path)
-    lo, hi = m.bounds
-    return (m.vertices - (lo + hi) / 2) * (size / (hi - lo).max()), m.faces
-
-
-def pinhole(width, height, f_factor=1.2, cx=None, cy=None):
-    f = f_factor * width
-    cx = (width - 1) / 2 if cx is None else cx
-    cy = (height - 1) / 2 if cy is None else cy
-    return Camera([[f, 0, cx], [0, f, cy], [0, 0, 1]], width=width, height=height)
 
 
 def pairs(config, inputs, cull_back=False):
