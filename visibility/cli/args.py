@@ -29,18 +29,20 @@ def _number(text: str, kind, what: str):
         raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
 
 
-def positive_int(text: str) -> int:
-    value = _number(text, int, "an integer")
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+def _int_at_least(lowest: int, what: str):
+    """An argument type: an integer (``what`` names it in the message) of at least ``lowest``."""
+    def parse(text: str) -> int:
+        value = _number(text, int, what)
+        if value < lowest:
+            raise argparse.ArgumentTypeError(f"must be >= {lowest}, got {value}")
+        return value
+
+    return parse
 
 
-def nonneg_int(text: str) -> int:
-    value = _number(text, int, "an integer")
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
+positive_int = _int_at_least(1, "an integer")
+nonneg_int = _int_at_least(0, "an integer")
+image_size = _int_at_least(1, "a number of pixels")
 
 
 def angle(text: str) -> float:
@@ -62,13 +64,6 @@ def depth_scale(text: str) -> float:
     value = _number(text, float, "a number")
     if not (value > 0 and value < float("inf")):
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
-
-
-def image_size(text: str) -> int:
-    value = _number(text, int, "a number of pixels")
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value
 
 
