@@ -55,19 +55,8 @@ def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.
 def unproject(xy_d: np.ndarray, params: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
     """Normalised coordinates -> the unit direction of ``(x_d, y_d, 1 + k r_d^2)``.
 
-    Parameters
-    ----------
-    xy_d : (N, 2) float64
-    params : (1,) float64
-        ``k``.
-    tol : float
-        Unused (closed form).
-
-    Returns
-    -------
-    dirs : (N, 3) float64
-    valid : (N,) bool
-        ``k <= 0``, or inside the fold ``k r_d^2 < 1``.
+    Arguments and results as ``DirectionModel.unproject``; closed form (``tol`` unused). ``params``: ``k``.
+    Valid: ``k <= 0``, or inside the fold ``k r_d^2 < 1``.
     """
     m = np.ascontiguousarray(xy_d, dtype=np.float64).reshape(-1, 2)
     (k,) = as_params(params)

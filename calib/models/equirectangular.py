@@ -65,18 +65,8 @@ def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.
 def unproject(xy_d: np.ndarray, params: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
     """``(lon, -lat)`` -> ``(cos lat sin lon, -sin lat, cos lat cos lon)``.
 
-    Parameters
-    ----------
-    xy_d : (N, 2) float64
-    params : (0,) float64
-    tol : float
-        Unused (closed form).
-
-    Returns
-    -------
-    dirs : (N, 3) float64
-    valid : (N,) bool
-        ``|lon| <= pi`` and ``|lat| <= pi/2``.
+    Arguments and results as ``DirectionModel.unproject``; closed form (``tol`` unused). Valid: ``|lon| <= pi``
+    and ``|lat| <= pi/2``.
     """
     m = np.ascontiguousarray(xy_d, dtype=np.float64).reshape(-1, 2)
     lon, lat_down = m[:, 0], m[:, 1]

@@ -68,17 +68,7 @@ def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.
 def unproject(xy_d: np.ndarray, params: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
     """``rho = |xy_d|`` -> the unit direction ``(xy_d sqrt(1 - rho^2 / 4), 1 - rho^2 / 2)``; valid for rho < 2.
 
-    Parameters
-    ----------
-    xy_d : (N, 2) float64
-    params : (0,) float64
-    tol : float
-        Unused (closed form).
-
-    Returns
-    -------
-    dirs : (N, 3) float64
-    valid : (N,) bool
+    Arguments and results as ``DirectionModel.unproject``; closed form (``tol`` unused).
     """
     q = np.ascontiguousarray(xy_d, dtype=np.float64).reshape(-1, 2)
     rho2 = q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1]

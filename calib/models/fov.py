@@ -70,18 +70,7 @@ def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.
 def unproject(xy_d: np.ndarray, params: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
     """Normalised coordinates -> unit direction, closed form; valid for ``|r_d omega| < pi``.
 
-    Parameters
-    ----------
-    xy_d : (N, 2) float64
-    params : (1,) float64
-        ``omega``.
-    tol : float
-        Unused (closed form).
-
-    Returns
-    -------
-    dirs : (N, 3) float64
-    valid : (N,) bool
+    Arguments and results as ``DirectionModel.unproject``; closed form (``tol`` unused). ``params``: ``omega``.
     """
     m = np.ascontiguousarray(xy_d, dtype=np.float64).reshape(-1, 2)
     (omega,) = as_params(params)

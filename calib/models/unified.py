@@ -70,19 +70,8 @@ def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.
 def unproject(xy_d: np.ndarray, params: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
     """Plane point -> unit direction (the lift onto the shifted sphere).
 
-    Parameters
-    ----------
-    xy_d : (N, 2) float64
-    params : (1,) float64
-        ``xi``.
-    tol : float
-        Unused (closed form).
-
-    Returns
-    -------
-    dirs : (N, 3) float64
-    valid : (N,) bool
-        ``xi <= 1``, or ``|q|^2 < 1 / (xi^2 - 1)``.
+    Arguments and results as ``DirectionModel.unproject``; closed form (``tol`` unused). ``params``: ``xi``.
+    Valid: ``xi <= 1``, or ``|q|^2 < 1 / (xi^2 - 1)``.
     """
     q = np.ascontiguousarray(xy_d, dtype=np.float64).reshape(-1, 2)
     (xi,) = as_params(params)

@@ -148,6 +148,16 @@ PIXEL_TREE_DEPTH = 16
 
 
 @njit(cache=True)
+def _room_for(need, cap, node_box, node_range, node_child, node_depth):
+    """The quadtree's node arrays with room for ``need`` nodes (capacity doubled when short)."""
+    if need <= cap:
+        return cap, node_box, node_range, node_child, node_depth
+    cap *= 2
+    return (cap, _grown_rows(node_box, cap), _grown_rows(node_range, cap), _grown(node_child, cap, -1),
+            _grown(node_depth, cap, 0))
+
+
+@njit(cache=True)
 def pixel_trees(pix_uv, pix_start, pix_list):
     """Each cell's pixels as a quadtree, for views whose pixels are spread unevenly over the plane (a
     fisheye's rim, an equirectangular image's poles, where thousands of pixels crowd into one cell): a face
@@ -179,12 +189,8 @@ def pixel_trees(pix_uv, pix_start, pix_list):
     n = 0
     work = np.empty(64 * PIXEL_TREE_DEPTH, np.int64)
     for c in range(n_cells):
-        if n + 1 > cap:
-            cap *= 2
-            node_box = _grown_rows(node_box, cap)
-            node_range = _grown_rows(node_range, cap)
-            node_child = _grown(node_child, cap, -1)
-            node_depth = _grown(node_depth, cap, 0)
+        cap, node_box, node_range, node_child, node_depth = _room_for(n + 1, cap, node_box, node_range, node_child,
+                                                                      node_depth)
         cell_root[c] = n
         node_range[n, 0] = pix_start[c]
         node_range[n, 1] = pix_start[c + 1]
@@ -210,12 +216,8 @@ def pixel_trees(pix_uv, pix_start, pix_list):
             node_box[k, 0], node_box[k, 1], node_box[k, 2], node_box[k, 3] = u0, u1, v0, v1
             if b - a <= PIXEL_LEAF or node_depth[k] >= PIXEL_TREE_DEPTH or (u0 == u1 and v0 == v1):
                 continue
-            if n + 4 > cap:
-                cap *= 2
-                node_box = _grown_rows(node_box, cap)
-                node_range = _grown_rows(node_range, cap)
-                node_child = _grown(node_child, cap, -1)
-                node_depth = _grown(node_depth, cap, 0)
+            cap, node_box, node_range, node_child, node_depth = _room_for(n + 4, cap, node_box, node_range,
+                                                                          node_child, node_depth)
             um = 0.5 * (u0 + u1)
             vm = 0.5 * (v0 + v1)
             counts = np.zeros(4, np.int64)
