@@ -25,7 +25,7 @@ PARTS_PER_THREAD = 4
 CELL_SLACK_REL = 1e-9
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _clamp_cell(x, origin, size, n):
     c = np.floor((x - origin) / size)
     if c < 0:
@@ -35,7 +35,7 @@ def _clamp_cell(x, origin, size, n):
     return int(c)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cell_range(box, m, x0, y0, cell, nx, ny):
     """Cells (i0, i1, j0, j1) the box of candidate ``m`` touches; i0 > i1 when it misses the grid."""
     if box[m, 1] < x0 or box[m, 0] > x0 + nx * cell or box[m, 3] < y0 or box[m, 2] > y0 + ny * cell:
@@ -44,7 +44,7 @@ def _cell_range(box, m, x0, y0, cell, nx, ny):
             _clamp_cell(box[m, 2], y0, cell, ny), _clamp_cell(box[m, 3], y0, cell, ny))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
     """Does cell (i, j) keep candidate ``m``? Always for a box of at most 2 x 2 cells (the test would
     rarely reject one of them, and costs about what a kept one does later); else the tile/edge test."""

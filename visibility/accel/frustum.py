@@ -350,7 +350,7 @@ def face_regions(vertices, origin, faces, candidates, face_ok, R, fx, skew, cx, 
     return box, zmin, keep, lines
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def pretest(lines, m, u, v):
     """Can the ray through (u, v) hit candidate ``m``? False only when it lies outside an edge line by more
     than that line's margin (conservative)."""
@@ -362,7 +362,7 @@ def pretest(lines, m, u, v):
     return e0 >= -lines[m, 3] and e1 >= -lines[m, 7] and e2 >= -lines[m, 11]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def rect_outside(lines, m, x0, x1, y0, y1):
     """True when the rectangle [x0, x1] x [y0, y1] lies wholly outside one of candidate ``m``'s edge lines
     (beyond its margin): no ray through it can hit the face. The test of binning rasterizers: a line's

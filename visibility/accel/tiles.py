@@ -109,9 +109,10 @@ def _write_miss(p, out_f, out_t, out_depth, out_bary):
 
 
 # ------------------------------------------------------------------ pieces the four cast loops share
-# Plain njit functions, inlined by LLVM after linking rather than by numba (``inline="always"``): numba's IR
-# inlining copies each into every loop before typing, which made a cold compile of the loops several times
-# longer (the demo's first view 64 -> 38 s) for the same run time (bunny 1280x960: 25.6 against 26.6 ms).
+# Helpers run per pixel or per (face, tile) carry ``inline="always"`` (numba inlines their IR into each
+# loop): called as plain njit functions they made the loops 30% slower and binning 2x (bunny 1280x960:
+# loop 25 against 33 ms, bin 3.5 against 6 ms). The rest stay plain: inlining every helper (5f7d8f7, then
+# all of them) only lengthened the cold compile (the demo 51 -> 64 s) for no speed.
 
 @njit(cache=True)
 def _longest_run(start):
@@ -128,7 +129,7 @@ def _hit_buffers(n):
     return np.empty(n), np.empty(n, np.int32), np.empty(n), np.empty(n), np.empty((n, 4))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _start_pixel(q, wx, wy, wz, cz, rd, bt, bf):
     rd[q, 0] = wx
     rd[q, 1] = wy
@@ -150,7 +151,7 @@ def _start_pixel_method(q, wx, wy, wz, x, y, cz, rd, rf, bt, bf):
     rf[q, 5] = cz
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _face_vertices(verts, ox, oy, oz, faces, f):
     """Face ``f``'s vertices relative to the origin (``vertex - origin``, the bits every path uses)."""
     i, j, k = faces[f, 0], faces[f, 1], faces[f, 2]
@@ -158,7 +159,7 @@ def _face_vertices(verts, ox, oy, oz, faces, f):
             verts[j, 2] - oz, verts[k, 0] - ox, verts[k, 1] - oy, verts[k, 2] - oz)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _tile_done(k, m, zmin, zmax_tile, bt, rd, tw, th):
     """Tile-level early out: faces come nearest first, so once every pixel has a hit and candidate ``m``
     starts beyond the deepest of them, no later face can be closer anywhere in the tile. Returns (done,
@@ -168,7 +169,7 @@ def _tile_done(k, m, zmin, zmax_tile, bt, rd, tw, th):
     return zmin[m] * (1.0 - EARLY_OUT_REL) > zmax_tile, zmax_tile
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _pixel_range(box, m, tx, ty, tw, th):
     """The tile's pixels inside candidate ``m``'s box: (i0, i1, j0, j1), empty when i0 > i1 or j0 > j1."""
     i0 = max(int(np.ceil(box[m, 0])), tx)
@@ -178,7 +179,7 @@ def _pixel_range(box, m, tx, ty, tw, th):
     return i0, i1, j0, j1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _keep_closest(q, f, t, u, v, bt, bf, bu, bv):
     """The closest-hit rule: smaller t, or equal t and a smaller face id."""
     if t < bt[q] or (t == bt[q] and t < np.inf and f < bf[q]):

@@ -44,7 +44,7 @@ EDGE_BAND = 1e-7
 INF = np.inf
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     """M-T's first half on origin-relative vertices: ``E1 = B - A``, ``E2 = C - A``, ``P = D x E2`` and
     ``det = E1 . P``. Returns (det, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz). Shared by every M-T kernel,
@@ -58,7 +58,7 @@ def mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     return e1x * px + e1y * py + e1z * pz, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def mt_solve(ax, ay, az, dx, dy, dz, inv, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz):
     """M-T's second half, Cramer's rule with ``S = -A`` and ``inv = 1 / det``: ``u = (S . P) inv``,
     ``Q = S x E1``, ``v = (D . Q) inv``, ``t = (E2 . Q) inv``. Returns (t, u, v)."""
@@ -122,7 +122,7 @@ def watertight_inside(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     return True, wa, wb, wc, s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def intersect(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back):
     """Closest-hit test of one ray from the origin against one triangle.
 
