@@ -75,6 +75,11 @@ def look_at_pose(eye, target, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarra
     return R, -R @ eye
 
 
+def _k_entry(row: int, col: int, doc: str) -> property:
+    """A read-only property holding ``K[row, col]`` as a float."""
+    return property(lambda self: float(self.K[row, col]), doc=doc)
+
+
 class Camera:
     """A calibrated camera.
 
@@ -157,25 +162,11 @@ class Camera:
         self.t = t
 
     # ------------------------------------------------------------------ pose
-    @property
-    def fx(self) -> float:
-        return float(self.K[0, 0])
-
-    @property
-    def fy(self) -> float:
-        return float(self.K[1, 1])
-
-    @property
-    def cx(self) -> float:
-        return float(self.K[0, 2])
-
-    @property
-    def cy(self) -> float:
-        return float(self.K[1, 2])
-
-    @property
-    def skew(self) -> float:
-        return float(self.K[0, 1])
+    fx = _k_entry(0, 0, "Focal length along x, pixels.")
+    fy = _k_entry(1, 1, "Focal length along y, pixels.")
+    cx = _k_entry(0, 2, "Principal point x, pixels (OpenCV's pixel centres).")
+    cy = _k_entry(1, 2, "Principal point y, pixels (OpenCV's pixel centres).")
+    skew = _k_entry(0, 1, "K[0, 1], pixels.")
 
     @property
     def center(self) -> np.ndarray:
@@ -422,12 +413,8 @@ class Camera:
         return xy, on_plane | front
 
     def rays_cam(self, pixels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Unit ray directions in the camera frame for pixels, and which are valid.
-
-        Parameters
-        ----------
-        pixels : (N, 2) float, optional
-            Pixel coordinates (OpenCV convention); every pixel centre, row-major, when omitted.
+        """Unit ray directions in the camera frame for ``pixels`` (as in ``undistorted_normalized``), and which
+        are valid.
 
         Returns
         -------

@@ -32,11 +32,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from bench_common import data_dir  # noqa: E402
 from visibility.accel.bvh import BVH  # noqa: E402
-
-
-def data_dir() -> Path:
-    return Path(os.environ.get("VISIBILITY_DATA", ROOT.parent / "shared" / "data"))
 
 
 def load_bunny():

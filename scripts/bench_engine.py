@@ -23,31 +23,11 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
 
 from calib import Camera  # noqa: E402
 from visibility import Scene  # noqa: E402
-from visibility.mesh import load_mesh  # noqa: E402
-
-
-def data_dir() -> Path:
-    return Path(os.environ.get("VISIBILITY_DATA", ROOT.parent / "shared" / "data"))
-
-
-def best_of(fn, repeat=3):
-    fn()  # warm-up
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
-
-
-def unit_mesh(path):
-    mesh = load_mesh(path)
-    lo, hi = mesh.bounds
-    v = (mesh.vertices - (lo + hi) / 2) / (hi - lo).max()
-    return v, mesh.faces
+from bench_common import best_of, data_dir, peer_pyrender_depth, time_ray_peers, unit_mesh, write_json  # noqa: E402
 
 
 def camera_for(width, height, distance, f_factor=1.2, direction=(0.3, -1.0, 0.25)):
@@ -56,96 +36,6 @@ def camera_for(width, height, distance, f_factor=1.2, direction=(0.3, -1.0, 0.25
     d = np.asarray(direction, float)
     eye = distance * d / np.linalg.norm(d)
     return Camera(K, width=width, height=height).look_at(eye, (0, 0, 0), up=(0, 0, 1))
-
-
-# ------------------------------------------------------------------------------------------ peers
-def peer_open3d(vertices, faces):
-    try:
-        import open3d as o3d
-    except Exception as exc:  # missing, or its libusb dependency absent
-        return None, f"open3d unavailable ({type(exc).__name__})"
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
-
-    def run(origins, dirs):
-        rays = o3d.core.Tensor(np.hstack([origins, dirs]).astype(np.float32))
-        ans = scene.cast_rays(rays)
-        return ans["primitive_ids"].numpy().astype(np.int64), ans["t_hit"].numpy()
-
-    return run, "open3d " + o3d.__version__
-
-
-def peer_embree(vertices, faces):
-    try:
-        from embreex import rtcore_scene as rtcs
-        from embreex.mesh_construction import TriangleMesh
-    except Exception as exc:
-        return None, f"embreex unavailable ({type(exc).__name__})"
-    scene = rtcs.EmbreeScene()
-    TriangleMesh(scene, vertices.astype(np.float32)[faces])
-
-    def run(origins, dirs):
-        res = scene.run(origins.astype(np.float32), dirs.astype(np.float32), output=1)
-        return np.asarray(res["primID"]).astype(np.int64), np.asarray(res["tfar"])
-
-    return run, "embreex"
-
-
-def peer_mitsuba(vertices, faces):
-    try:
-        import drjit as dr
-        import mitsuba as mi
-        mi.set_variant("llvm_ad_rgb")
-    except Exception as exc:
-        return None, f"mitsuba unavailable ({type(exc).__name__})"
-    mesh = mi.Mesh("m", len(vertices), len(faces))
-    params = mi.traverse(mesh)
-    params["vertex_positions"] = mi.Float(vertices.astype(np.float32).ravel())
-    params["faces"] = mi.UInt32(faces.astype(np.uint32).ravel())
-    params.update()
-    scene = mi.load_dict({"type": "scene", "m": mesh})
-
-    def run(origins, dirs):
-        ray = mi.Ray3f(mi.Point3f(*[mi.Float(origins[:, k].astype(np.float32)) for k in range(3)]),
-                       mi.Vector3f(*[mi.Float(dirs[:, k].astype(np.float32)) for k in range(3)]))
-        pi = scene.ray_intersect_preliminary(ray)
-        t = np.asarray(pi.t)
-        prim = np.asarray(pi.prim_index).astype(np.int64)
-        dr.eval()
-        return np.where(np.isfinite(t), prim, -1), t
-
-    return run, "mitsuba " + mi.__version__
-
-
-def peer_pyrender_depth(vertices, faces, camera):
-    try:
-        os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-        import pyrender
-        import trimesh
-    except Exception as exc:
-        return None, f"pyrender unavailable ({type(exc).__name__})"
-    try:
-        c = camera.center
-        tm = trimesh.Trimesh(vertices - c, faces, process=False)
-        scene = pyrender.Scene()
-        scene.add(pyrender.Mesh.from_trimesh(tm, smooth=False))
-        cam = pyrender.IntrinsicsCamera(camera.fx, camera.fy, camera.cx + 0.5, camera.cy + 0.5, znear=0.05, zfar=10)
-        pose = np.eye(4)
-        pose[:3, :3] = camera.R.T @ np.diag([1, -1, -1])
-        scene.add(cam, pose=pose)
-        r = pyrender.OffscreenRenderer(camera.width, camera.height)
-    except Exception as exc:
-        return None, f"pyrender unavailable ({type(exc).__name__}: {exc})"
-
-    def run():
-        return r.render(scene, flags=pyrender.RenderFlags.DEPTH_ONLY)
-
-    return run, "pyrender " + pyrender.__version__
-
-
-def face_agreement(ours, theirs):
-    both = (ours >= 0) | (theirs >= 0)
-    return float((ours[both] == theirs[both]).mean()) if both.any() else 1.0
 
 
 # ------------------------------------------------------------------------------------------ cases
@@ -157,25 +47,15 @@ def bench_camera_case(name, vertices, faces, camera, repeat, peers=("open3d", "e
     row = {"case": name, "faces": int(len(faces)), "pixels": n, "ours_s": t_ours,
            "ours_mrays": n / t_ours / 1e6, "path": hits.stats["path"], "peers": {}}
     origins, dirs, valid = camera.pixel_rays()
-    for peer in peers:
-        if peer == "pyrender":
-            run, label = peer_pyrender_depth(vertices, faces, camera)
-            if run is None:
-                row["peers"][peer] = {"label": label}
-                continue
-            tp = best_of(run, repeat)
-            row["peers"][peer] = {"label": label, "s": tp, "mrays": n / tp / 1e6, "ratio": tp / t_ours}
-            continue
-        make = {"open3d": peer_open3d, "embree": peer_embree, "mitsuba": peer_mitsuba}[peer]
-        run, label = make(vertices, faces)
+    if "pyrender" in peers:
+        run, label = peer_pyrender_depth(vertices, faces, camera)
         if run is None:
-            row["peers"][peer] = {"label": label}
-            continue
-        tp = best_of(lambda: run(origins, dirs), repeat)
-        fid, _ = run(origins, dirs)
-        fid = np.where(fid >= len(faces), -1, fid)
-        row["peers"][peer] = {"label": label, "s": tp, "mrays": n / tp / 1e6, "ratio": tp / t_ours,
-                              "face_agreement": face_agreement(hits.face_id.ravel().astype(np.int64), fid)}
+            row["peers"]["pyrender"] = {"label": label}
+        else:
+            tp = best_of(run, repeat)
+            row["peers"]["pyrender"] = {"label": label, "s": tp, "mrays": n / tp / 1e6, "ratio": tp / t_ours}
+    row["peers"].update(time_ray_peers(vertices, faces, origins, dirs, hits.face_id, t_ours, repeat,
+                                       [p for p in peers if p != "pyrender"]))
     return row
 
 
@@ -196,16 +76,7 @@ def bench_random_rays(name, vertices, faces, n_rays, repeat, seed=0):
     ours = scene.cast_rays(o, d)
     row = {"case": name, "faces": int(len(faces)), "rays": n_rays, "bvh_build_s": t_build, "ours_s": t_ours,
            "ours_mrays": n_rays / t_ours / 1e6, "peers": {}}
-    for peer, make in (("open3d", peer_open3d), ("embree", peer_embree), ("mitsuba", peer_mitsuba)):
-        run, label = make(vertices, faces)
-        if run is None:
-            row["peers"][peer] = {"label": label}
-            continue
-        tp = best_of(lambda: run(o, d), repeat)
-        fid, _ = run(o, d)
-        fid = np.where(fid >= len(faces), -1, fid)
-        row["peers"][peer] = {"label": label, "s": tp, "mrays": n_rays / tp / 1e6, "ratio": tp / t_ours,
-                              "face_agreement": face_agreement(ours.face_id.astype(np.int64), fid)}
+    row["peers"] = time_ray_peers(vertices, faces, o, d, ours.face_id, t_ours, repeat)
     return row
 
 
@@ -327,12 +198,7 @@ def main(argv=None):
     if not (args.quick or args.skip_cold):
         result["cold_start"] = bench_cold()
         print("\ncold start:", json.dumps(result["cold_start"]))
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=2))
-    os.replace(tmp, out)
-    print(f"\nwrote {out}")
+    print(f"\nwrote {write_json(args.out, result, indent=2)}")
 
 
 if __name__ == "__main__":

@@ -33,11 +33,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
+from bench_common import data_dir, write_json  # noqa: E402
+
 PEERS = ("open3d", "embree", "mitsuba")
-
-
-def data_dir() -> Path:
-    return Path(os.environ.get("VISIBILITY_DATA", ROOT.parent / "shared" / "data"))
 
 
 def _mesh(name):
@@ -171,7 +169,7 @@ def box_pairs_per_pixel(scene, camera):
 
 def run_scene(name, repeat, quick):
     """Everything measured on one scene (in this process)."""
-    from bench_engine import face_agreement, peer_embree, peer_mitsuba, peer_open3d
+    from bench_common import RAY_PEERS, face_agreement
 
     from visibility import Scene
 
@@ -191,7 +189,7 @@ def run_scene(name, repeat, quick):
     rss_ours = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     out["peak_rss_ours_mib"] = rss_ours / 1024
     peers = {}
-    for peer, make in (("open3d", peer_open3d), ("embree", peer_embree), ("mitsuba", peer_mitsuba)):
+    for peer, make in RAY_PEERS.items():
         run, label = make(sc.vertices, sc.faces)
         peers[peer] = (run, label)
     for cam in sc.cameras:
@@ -430,12 +428,7 @@ def main(argv=None):
             result["scenes"].append(_spawn("scene", name, args))
     result["summary"] = summary(result)
     print("\nsummary:", json.dumps(result["summary"], indent=1))
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=1))
-    os.replace(tmp, out)
-    print(f"wrote {out}")
+    print(f"wrote {write_json(args.out, result)}")
 
 
 if __name__ == "__main__":

@@ -37,13 +37,12 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
 import calib  # noqa: E402
-from bench_engine import peer_embree, peer_mitsuba, peer_open3d  # noqa: E402
+from bench_common import RAY_PEERS, data_dir, unit_mesh  # noqa: E402
 from calib import Camera  # noqa: E402
 from visibility import Scene  # noqa: E402
 from visibility.accel import tiles  # noqa: E402
 from visibility.kernels import cases, methods  # noqa: E402
 from visibility.kernels.methods import METHODS, PRECISIONS, REFERENCE  # noqa: E402
-from visibility.mesh import load_mesh  # noqa: E402
 
 CONFIGS = [(m, p) for m in METHODS for p in PRECISIONS]
 CLOSED_MESHES = ["cow.obj", "fandisk.obj", "homer.obj", "nefertiti.obj", "rocker-arm.obj"]
@@ -52,16 +51,6 @@ PEERS = ("open3d", "embree", "mitsuba", "pyrender")
 DEFAULT_KERNELS = "visibility default kernels"
 #: Ties: two faces hit within this relative distance (an edge or a vertex) are the same answer.
 TIE_REL = 1e-5
-
-
-def data_dir() -> Path:
-    return Path(os.environ.get("VISIBILITY_DATA", ROOT.parent / "shared" / "data"))
-
-
-def unit_mesh(path):
-    mesh = load_mesh(path)
-    lo, hi = mesh.bounds
-    return (mesh.vertices - (lo + hi) / 2) / (hi - lo).max(), mesh.faces
 
 
 def cameras(width, height):
@@ -144,7 +133,7 @@ def bench_scene(mesh_name, v, f, cam_name, camera, repeat, peers):
             if row is not None:
                 rows.append(row)
             continue
-        make = {"open3d": peer_open3d, "embree": peer_embree, "mitsuba": peer_mitsuba}[peer]
+        make = RAY_PEERS[peer]
         run, label = make(v, f)
         if run is None:
             continue
@@ -195,7 +184,7 @@ def edge_leaks(mesh_dir, views, points_per_edge, peers, seed=7):
         scene = Scene((v, f))
         peer_runs = {}
         for peer in peers:
-            make = {"open3d": peer_open3d, "embree": peer_embree, "mitsuba": peer_mitsuba}.get(peer)
+            make = RAY_PEERS.get(peer)
             if make is not None:
                 run, _ = make(v, f)
                 if run is not None:

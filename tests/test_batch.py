@@ -24,8 +24,8 @@ import trimesh
 
 from calib import Camera, load_cameras
 from visibility import Scene, demo, outputs
-from visibility.batch import (BatchOptions, CastOptions, View, across_views, make_views, run_batch, view_hash,
-                              viewing_angles_deg)
+from visibility.across import across_views, viewing_angles_deg, visible_mesh_ply
+from visibility.batch import BatchOptions, CastOptions, View, make_views, run_batch, view_hash
 from visibility.mesh import load_mesh
 from visibility.points import visible_points
 
@@ -131,7 +131,6 @@ def test_across_view_outputs(fox_local, cow_path, fox_cams):
 def test_visible_mesh_ply_keeps_georeferenced_coordinates_exactly(cow_path):
     """Doubles in the PLY: a mesh at UTM-sized coordinates comes back bit for bit (float32 would move
     its vertices by up to 0.25 m at a northing of 5e6)."""
-    from visibility.batch import visible_mesh_ply
 
     mesh = load_mesh(cow_path)
     geo = load_mesh((mesh.vertices + [512345.678901, 5012345.678901, 123.456789], mesh.faces))

@@ -15,6 +15,7 @@ import pytest
 
 from calib import Camera, load_cameras
 from visibility import demo, outputs
+from visibility import overlay as ov
 from visibility.cli import ROUNDTRIP_STEP, main
 from visibility.poses import PosesError, look_at_pose, place_cameras, read_poses
 
@@ -224,7 +225,7 @@ def test_overlay_over_photos(tmp_path, capsys):
     assert np.abs(overlay[inner_miss].astype(int) - [0, 200, 0]).mean() <= 2
     shaded = cv2.imread(str(out / "back" / "overlay.jpg"))
     inner_miss = cv2.erode((face_ids("back") < 0).astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
-    assert np.abs(shaded[inner_miss].astype(int) - outputs.BACKGROUND_BGR).mean() <= 2
+    assert np.abs(shaded[inner_miss].astype(int) - ov.BACKGROUND_BGR).mean() <= 2
 
 
 # ------------------------------------------------------------------------------------- bad input

@@ -12,7 +12,7 @@ from visibility import Scene
 from visibility.accel import tiles
 from visibility.kernels import cases, mt
 from visibility.kernels.reference import closest_hits, mt_all_pairs
-from helpers import TIE_REL, pinhole, unit_mesh
+from helpers import TIE_REL, pinhole, plain_barycentrics, unit_mesh
 
 
 CLOSED_MESHES = ["cow.obj", "fandisk.obj", "homer.obj", "nefertiti.obj", "rocker-arm.obj"]
@@ -46,21 +46,10 @@ def assert_matches_reference(scene, camera, backface="count"):
         else:
             # one side missed: the ray must run within the watertight band of the face the other reported
             face = fo if fo >= 0 else fr
-            _, u, w = _plain_barycentrics(o, d, v[f[face]])
+            _, u, w = plain_barycentrics(o[0], d[0], v[f[face]])
             assert min(u, w, 1 - u - w) <= 10 * mt.EDGE_BAND
     assert np.all(hits.face_id.ravel()[~valid] == -1)
     return hits
-
-
-def _plain_barycentrics(o, d, tri):
-    A, B, C = tri - o[0]
-    D = d[0]
-    E1, E2 = B - A, C - A
-    P = np.cross(D, E2)
-    det = E1 @ P
-    u = (-A) @ P / det
-    Q = np.cross(-A, E1)
-    return (E2 @ Q) / det, u, (D @ Q) / det
 
 
 # ----------------------------------------------------------------------------- reference agreement

@@ -14,6 +14,7 @@ import scipy.sparse as sp
 
 from calib import Camera
 from visibility import Scene, outputs
+from visibility import overlay as ov
 from visibility.hits import Hits
 
 
@@ -120,11 +121,11 @@ def test_sparse_npz_matches_scipy_save_npz():
 # ---------------------------------------------------------------------------------------- colours
 def test_face_colours_distinct_and_stable():
     ids = np.arange(2000)
-    col = outputs.face_colors_bgr(ids)
+    col = ov.face_colors_bgr(ids)
     assert col.shape == (2000, 3) and col.dtype == np.uint8
     assert len({tuple(c) for c in col}) >= 1990
-    assert np.array_equal(outputs.face_colors_bgr(ids[::-1])[::-1], col)
-    assert np.all(outputs.face_colors_bgr(np.array([-1])) == 0)
+    assert np.array_equal(ov.face_colors_bgr(ids[::-1])[::-1], col)
+    assert np.all(ov.face_colors_bgr(np.array([-1])) == 0)
     # neighbours differ clearly
     assert np.all(np.abs(col[1:].astype(int) - col[:-1].astype(int)).sum(axis=1) > 0)
 
@@ -175,7 +176,7 @@ def test_write_view_files(tmp_path, plane_view):
     overlay = cv2.imread(str(tmp_path / "overlay.jpg"))
     assert overlay.shape == (48, 64, 3)
     # JPEG: the background is the shaded render's grey to within its rounding
-    assert np.abs(overlay[hits.face_id < 0].astype(int) - outputs.BACKGROUND_BGR).mean() < 2
+    assert np.abs(overlay[hits.face_id < 0].astype(int) - ov.BACKGROUND_BGR).mean() < 2
     # writing again gives the same bytes
     before = {n: (tmp_path / n).read_bytes() for n in sizes}
     outputs.write_view(tmp_path, hits, cam, scene.mesh.vertices, scene.mesh.faces, options=options)
@@ -301,7 +302,7 @@ def test_depth_kind_is_honoured(tmp_path, plane_view):
 
 def test_shaded_render_matches_direct_cosine(plane_view):
     scene, cam, hits = plane_view
-    img = outputs.shaded_render(hits, cam, scene.mesh.vertices, scene.mesh.faces)
+    img = ov.shaded_render(hits, cam, scene.mesh.vertices, scene.mesh.faces)
     hit = hits.face_id >= 0
     _, d, _ = cam.pixel_rays()
     cos = np.abs(d[:, 2]).reshape(48, 64)  # plane normal is +z
@@ -315,17 +316,17 @@ def test_overlay_over_photo_shows_face_colours_whatever_the_photo(plane_view):
     scene, cam, hits = plane_view
     rng = np.random.default_rng(0)
     photo = rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)   # a colourful, busy photo
-    overlay = outputs.overlay_image(hits, photo, outputs.OVERLAY_ALPHA_PHOTO, photo=True).astype(float)
+    overlay = ov.overlay_image(hits, photo, ov.OVERLAY_ALPHA_PHOTO, photo=True).astype(float)
     miss = hits.face_id < 0
     assert np.array_equal(overlay[miss], photo[miss])
-    edge = outputs.face_boundaries(hits.face_id)
+    edge = ov.face_boundaries(hits.face_id)
     inner = ~miss & ~edge
-    col = outputs.face_colors_bgr(hits.face_id[inner]).astype(float)
-    a = outputs.OVERLAY_ALPHA_PHOTO
+    col = ov.face_colors_bgr(hits.face_id[inner]).astype(float)
+    a = ov.OVERLAY_ALPHA_PHOTO
     chroma = lambda c: c - c.mean(axis=-1, keepdims=True)  # noqa: E731
     assert np.abs(chroma(overlay[inner]) - a * chroma(col)).max() <= 1.0
     luma = photo[inner].astype(float) @ [0.114, 0.587, 0.299]
-    expect = (1 - a) * outputs.OVERLAY_PHOTO_LUMA * luma[:, None] + a * col
+    expect = (1 - a) * ov.OVERLAY_PHOTO_LUMA * luma[:, None] + a * col
     assert np.abs(overlay[inner] - expect).max() <= 1.0
     assert edge[~miss].any() and (overlay[edge & ~miss].mean() < overlay[inner].mean())
 
@@ -334,17 +335,17 @@ def test_find_and_load_photo(tmp_path):
     (tmp_path / "images").mkdir()
     cv2.imwrite(str(tmp_path / "images" / "a.png"), np.zeros((24, 32, 3), np.uint8))
     cv2.imwrite(str(tmp_path / "b.jpg"), np.zeros((48, 64, 3), np.uint8))
-    assert outputs.find_photo(tmp_path, "images/a.png") == tmp_path / "images" / "a.png"
-    assert outputs.find_photo(tmp_path, "elsewhere/b.jpg") == tmp_path / "b.jpg"
-    assert outputs.find_photo(tmp_path, "b") == tmp_path / "b.jpg"
-    assert outputs.find_photo(tmp_path, "c.png") is None
-    assert outputs.find_photo(None, "a.png") is None
-    img, problem = outputs.load_photo(tmp_path / "images" / "a.png", 64, 48)  # half size: scaled up
+    assert ov.find_photo(tmp_path, "images/a.png") == tmp_path / "images" / "a.png"
+    assert ov.find_photo(tmp_path, "elsewhere/b.jpg") == tmp_path / "b.jpg"
+    assert ov.find_photo(tmp_path, "b") == tmp_path / "b.jpg"
+    assert ov.find_photo(tmp_path, "c.png") is None
+    assert ov.find_photo(None, "a.png") is None
+    img, problem = ov.load_photo(tmp_path / "images" / "a.png", 64, 48)  # half size: scaled up
     assert problem is None and img.shape == (48, 64, 3)
-    img, problem = outputs.load_photo(tmp_path / "images" / "a.png", 48, 48)
+    img, problem = ov.load_photo(tmp_path / "images" / "a.png", 48, 48)
     assert img is None and "32x24" in problem
     (tmp_path / "bad.png").write_bytes(b"not a png")
-    assert outputs.load_photo(tmp_path / "bad.png", 64, 48) == (None, "cannot read image")
+    assert ov.load_photo(tmp_path / "bad.png", 64, 48) == (None, "cannot read image")
 
 
 def test_done_marker_checks_sizes(tmp_path, plane_view):

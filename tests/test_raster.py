@@ -17,6 +17,7 @@ import pytest
 
 from calib import Camera
 from visibility import raster as R
+from visibility import raster_gl as GL
 from visibility.check import check, check_view, depth_tolerance, edge_band, write_check
 from visibility.mesh import load_mesh
 from visibility.raster import rasterize
@@ -88,16 +89,16 @@ def suzanne(mesh_dir):
 # ------------------------------------------------------------------------------------------- platform
 def test_headless_platform_works():
     platform = R.ensure_available()
-    assert os.environ[R.PLATFORM_ENV] == platform
-    assert platform in R.PLATFORMS or platform == os.environ.get(R.PLATFORM_ENV)
+    assert os.environ[GL.PLATFORM_ENV] == platform
+    assert platform in GL.PLATFORMS or platform == os.environ.get(GL.PLATFORM_ENV)
 
 
 def test_framebuffer_is_single_sample():
     """pyrender's own offscreen framebuffer is 4x multisampled, which blends ids along edges."""
     r = rasterize(_posed(_camera()), _shuffled_grid())
     assert r.mask.any()
-    gl = R._gl()
-    renderer = R._renderer(8, 8)
+    gl = GL.load_gl()
+    renderer = GL.renderer(8, 8)
     renderer._platform.make_current()
     renderer._renderer._configure_main_framebuffer()
     gl.GL.glBindFramebuffer(gl.GL.GL_FRAMEBUFFER, renderer._renderer._main_fb)
@@ -299,9 +300,9 @@ def test_many_renders_in_one_process(suzanne):
             R.release_renderers()
         for c, f in zip(cams, first):
             np.testing.assert_array_equal(rasterize(c, suzanne).face_id, f)
-    if R._SHARED is not None:  # EGL: one context, a bounded number of framebuffers
-        assert len(R._SHARED._renderer._framebuffers) <= R.MAX_CACHED_FRAMEBUFFERS
-    assert len(R._RENDERERS) <= R.MAX_CACHED_RENDERERS
+    if GL._SHARED is not None:  # EGL: one context, a bounded number of framebuffers
+        assert len(GL._SHARED._renderer._framebuffers) <= GL.MAX_CACHED_FRAMEBUFFERS
+    assert len(GL._RENDERERS) <= GL.MAX_CACHED_RENDERERS
 
 
 # --------------------------------------------------------------------------------------------- check
@@ -376,7 +377,7 @@ def _run(code: str, env: dict, timeout=300) -> subprocess.CompletedProcess:
 
 def test_cli_check_without_opengl_is_one_line_and_status_2(tmp_path, calib_dir, suzanne):
     mesh = _obj(tmp_path / "suzanne.obj", suzanne, [0.1, -0.1, 1.4])
-    env = {**os.environ, R.PLATFORM_ENV: "no-such-platform"}
+    env = {**os.environ, GL.PLATFORM_ENV: "no-such-platform"}
     proc = _run("import sys; from visibility.cli import main; sys.exit(main(sys.argv[1:]))".replace(
         "sys.argv[1:]", repr(["check", "--mesh", str(mesh), "--calib",
                               str(calib_dir / "ros_camera_info_kodak_sp360.yaml"), "--out", str(tmp_path / "o")])),
@@ -387,12 +388,12 @@ def test_cli_check_without_opengl_is_one_line_and_status_2(tmp_path, calib_dir, 
 
 
 def test_platform_is_chosen_when_the_user_has_not():
-    env = {k: v for k, v in os.environ.items() if k != R.PLATFORM_ENV}
+    env = {k: v for k, v in os.environ.items() if k != GL.PLATFORM_ENV}
     proc = _run("import os; from visibility.raster import ensure_available; p = ensure_available(); "
                 "print(p, os.environ['PYOPENGL_PLATFORM'])", env)
     assert proc.returncode == 0, proc.stderr
     chosen, env_value = proc.stdout.split()
-    assert chosen in R.PLATFORMS and env_value == chosen
+    assert chosen in GL.PLATFORMS and env_value == chosen
 
 
 def _pyopengl_version() -> tuple:
@@ -411,7 +412,7 @@ def test_osmesa_fallback_draws_the_same_picture(tmp_path, suzanne):
             "c = Camera([[150., 0, 79.5], [0, 150., 59.5], [0, 0, 1]], width=160, height=120)"
             ".look_at((0.4, -2.2, 0.5), (0, 0, 0)); "
             f"np.save({str(tmp_path / 'ids.npy')!r}, rasterize(c, (m['v'], m['f'])).face_id)")
-    proc = _run(code, {**os.environ, R.PLATFORM_ENV: "osmesa"})
+    proc = _run(code, {**os.environ, GL.PLATFORM_ENV: "osmesa"})
     assert proc.returncode == 0, proc.stderr
     cam = Camera([[150., 0, 79.5], [0, 150., 59.5], [0, 0, 1]], width=160, height=120).look_at((0.4, -2.2, 0.5),
                                                                                                (0, 0, 0))

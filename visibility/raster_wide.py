@@ -228,7 +228,7 @@ def rasterize_directions(camera, mesh, backface: str, oversample: float, rays, d
     render_s = 0.0
     for p in drawn:
         vstats = {}
-        with _r._LOCK:
+        with _r.LOCK:
             t1 = time.perf_counter()
             index, wdepth = _r._render_canvas(points_gl, faces, p["K"], p["size"], p["znear"], p["zfar"],
                                               backface == "cull", vstats, view_gl=_view_gl(p["R"]))
@@ -263,7 +263,7 @@ def rasterize_directions(camera, mesh, backface: str, oversample: float, rays, d
                  canvas_shrink=shrink, near_clipped=any(p["near_clipped"] for p in drawn),
                  subpixel_bits=_r.subpixel_bits(), render_s=render_s)
     if drawn:
-        stats["platform"] = _r._gl().platform
+        stats["platform"] = _r.load_gl().platform
 
     hit = face_idx >= 0
     face_id = np.where(hit, draw[np.where(hit, face_idx, 0)], -1).astype(np.int32).reshape(H, W)

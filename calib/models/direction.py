@@ -24,6 +24,12 @@ def as_points(points: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
 
 
+def as_xy_r2(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``xy`` as an (N, 2) contiguous float64 array, and its squared radii ``x^2 + y^2`` (N,)."""
+    m = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+    return m, m[:, 0] * m[:, 0] + m[:, 1] * m[:, 1]
+
+
 def as_params(params: np.ndarray) -> np.ndarray:
     """(P,) float64 parameters."""
     return np.asarray(params, dtype=np.float64).ravel()

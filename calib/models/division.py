@@ -17,23 +17,13 @@ from __future__ import annotations
 import numpy as np
 
 from .base import DirectionModel
-from .direction import always, as_params, as_points, no_problem, radially_scaled, unit_rows
+from .direction import always, as_params, as_points, as_xy_r2, no_problem, radially_scaled, unit_rows
 
 
 def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points -> normalised coordinates, with the Jacobian and the model's validity (see the module).
 
-    Parameters
-    ----------
-    points_cam : (N, 3) float64
-    params : (1,) float64
-        ``k``.
-
-    Returns
-    -------
-    xy_d : (N, 2) float64
-    jac : (N, 2, 3) float64
-    valid : (N,) bool
+    Arguments and results as ``DirectionModel.project``; ``params``: ``k``.
     """
     p = as_points(points_cam)
     (k,) = as_params(params)
@@ -58,9 +48,8 @@ def unproject(xy_d: np.ndarray, params: np.ndarray, tol: float) -> tuple[np.ndar
     Arguments and results as ``DirectionModel.unproject``; closed form (``tol`` unused). ``params``: ``k``.
     Valid: ``k <= 0``, or inside the fold ``k r_d^2 < 1``.
     """
-    m = np.ascontiguousarray(xy_d, dtype=np.float64).reshape(-1, 2)
+    m, r2 = as_xy_r2(xy_d)
     (k,) = as_params(params)
-    r2 = m[:, 0] * m[:, 0] + m[:, 1] * m[:, 1]
     with np.errstate(invalid="ignore"):
         valid = np.isfinite(r2) & ((k <= 0.0) | (k * r2 < 1.0))
     return unit_rows(np.stack([m[:, 0], m[:, 1], 1.0 + k * r2], axis=1)), valid

@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import DirectionModel
-from .direction import always, as_params, as_points, divided, unit_rows
+from .direction import always, as_params, as_points, as_xy_r2, divided, unit_rows
 
 PARAM_NAMES = ("xi", "alpha")
 
@@ -53,17 +53,7 @@ def limit_cosine(xi: float, alpha: float) -> float:
 def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points -> normalised coordinates, with the Jacobian and validity ``k > -w1 d2`` (the exact cone).
 
-    Parameters
-    ----------
-    points_cam : (N, 3) float64
-    params : (2,) float64
-        ``xi alpha``.
-
-    Returns
-    -------
-    xy_d : (N, 2) float64
-    jac : (N, 2, 3) float64
-    valid : (N,) bool
+    Arguments and results as ``DirectionModel.project``; ``params``: ``xi alpha``.
     """
     p = as_points(points_cam)
     xi, alpha = as_params(params)
@@ -85,14 +75,10 @@ def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.
 
 
 def unproject(xy_d: np.ndarray, params: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised coordinates -> unit direction, closed form (see the module docstring).
-
-    Arguments and results as ``DirectionModel.unproject``; closed form (``tol`` unused).
-    ``params``: ``xi alpha``.
-    """
-    m = np.ascontiguousarray(xy_d, dtype=np.float64).reshape(-1, 2)
+    """Normalised coordinates -> unit direction in closed form (the module docstring); arguments and
+    results as ``DirectionModel.unproject`` (``tol`` unused), ``params``: ``xi alpha``."""
+    m, r2 = as_xy_r2(xy_d)
     xi, alpha = as_params(params)
-    r2 = m[:, 0] * m[:, 0] + m[:, 1] * m[:, 1]
     with np.errstate(invalid="ignore"):
         valid = np.isfinite(r2) & ((alpha <= 0.5) | ((2.0 * alpha - 1.0) * r2 < 1.0))
     r2 = np.where(valid, r2, 0.0)

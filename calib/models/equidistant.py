@@ -81,17 +81,8 @@ def fold_angle(k: np.ndarray, theta_max: float) -> float:
 def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points -> ``theta * (x, y) / r``, with the Jacobian; valid unless straight backwards (or zero).
 
-    Parameters
-    ----------
-    points_cam : (N, 3) float64
-    params : (0,) float64
-
-    Returns
-    -------
-    xy_d : (N, 2) float64
-    jac : (N, 2, 3) float64
-    valid : (N,) bool
-        ``theta < pi``: r > 0, or z > 0 on the axis.
+    Arguments and results as ``DirectionModel.project``; no parameters. Valid: ``theta < pi`` (r > 0, or
+    z > 0 on the axis).
     """
     p = as_points(points_cam)
     x, y, z = p[:, 0], p[:, 1], p[:, 2]

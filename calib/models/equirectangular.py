@@ -34,16 +34,7 @@ HALF_PI = 0.5 * np.pi
 def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points -> ``(lon, -lat)``, with the Jacobian (infinite at the poles); valid for every nonzero point.
 
-    Parameters
-    ----------
-    points_cam : (N, 3) float64
-    params : (0,) float64
-
-    Returns
-    -------
-    xy_d : (N, 2) float64
-    jac : (N, 2, 3) float64
-    valid : (N,) bool
+    Arguments and results as ``DirectionModel.project``; no parameters.
     """
     p = as_points(points_cam)
     x, y, z = p[:, 0], p[:, 1], p[:, 2]

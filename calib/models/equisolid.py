@@ -36,18 +36,9 @@ BACKWARD_RADIUS = 2.0
 def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points -> ``2 sin(theta / 2) (x, y) / r``, with the Jacobian; valid unless straight backwards (or zero).
 
-    Parameters
-    ----------
-    points_cam : (N, 3) float64
-    params : (0,) float64
-
-    Returns
-    -------
-    xy_d : (N, 2) float64
-    jac : (N, 2, 3) float64
-        From ``h = 2 sin(theta / 2)``: ``dh / dr = cos(theta / 2) z / d^2``, ``dh / dz = -cos(theta / 2) r / d^2``.
-    valid : (N,) bool
-        ``theta < pi``: r > 0, or z > 0 on the axis.
+    Arguments and results as ``DirectionModel.project``; no parameters. The Jacobian from
+    ``h = 2 sin(theta / 2)``: ``dh / dr = cos(theta / 2) z / d^2``, ``dh / dz = -cos(theta / 2) r / d^2``.
+    Valid: ``theta < pi`` (r > 0, or z > 0 on the axis).
     """
     p = as_points(points_cam)
     x, y, z = p[:, 0], p[:, 1], p[:, 2]

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import DirectionModel
-from .direction import always, as_params, as_points, divided, unit_rows
+from .direction import always, as_params, as_points, as_xy_r2, divided, unit_rows
 
 PARAM_NAMES = ("alpha", "beta")
 
@@ -34,17 +34,7 @@ def _w(alpha: float) -> float:
 def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points -> normalised coordinates, with the Jacobian and validity ``z > -w rho``.
 
-    Parameters
-    ----------
-    points_cam : (N, 3) float64
-    params : (2,) float64
-        ``alpha beta``.
-
-    Returns
-    -------
-    xy_d : (N, 2) float64
-    jac : (N, 2, 3) float64
-    valid : (N,) bool
+    Arguments and results as ``DirectionModel.project``; ``params``: ``alpha beta``.
     """
     p = as_points(points_cam)
     alpha, beta = as_params(params)
@@ -60,14 +50,10 @@ def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.
 
 
 def unproject(xy_d: np.ndarray, params: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised coordinates -> unit direction, closed form (see the module docstring).
-
-    Arguments and results as ``DirectionModel.unproject``; closed form (``tol`` unused).
-    ``params``: ``alpha beta``.
-    """
-    m = np.ascontiguousarray(xy_d, dtype=np.float64).reshape(-1, 2)
+    """Normalised coordinates -> unit direction in closed form (the module docstring); arguments and
+    results as ``DirectionModel.unproject`` (``tol`` unused), ``params``: ``alpha beta``."""
+    m, r2 = as_xy_r2(xy_d)
     alpha, beta = as_params(params)
-    r2 = m[:, 0] * m[:, 0] + m[:, 1] * m[:, 1]
     with np.errstate(invalid="ignore"):
         valid = np.isfinite(r2) & ((alpha <= 0.5) | ((2.0 * alpha - 1.0) * beta * r2 < 1.0))
     r2 = np.where(valid, r2, 0.0)

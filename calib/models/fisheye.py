@@ -101,20 +101,9 @@ def distort(xy: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def initial_undistort(xy_d: np.ndarray, params: np.ndarray) -> np.ndarray:
-    """OpenCV's ``cv2.fisheye.undistortPoints`` (default criteria, ``P=None``) on normalised coordinates.
-
-    Parameters
-    ----------
-    xy_d : (N, 2) float64
-        Distorted normalised coordinates.
-    params : (4,) float64
-        ``k1 k2 k3 k4``.
-
-    Returns
-    -------
-    (N, 2) float64
-        OpenCV's estimate of the undistorted coordinates; NaN where OpenCV reports that it did not converge.
-    """
+    """OpenCV's ``cv2.fisheye.undistortPoints`` (default criteria, ``P=None``) on normalised coordinates: this
+    model's ``DistortionModel.initial_undistort`` (``params``: ``k1 k2 k3 k4``), NaN where OpenCV reports
+    that it did not converge."""
     pts = np.ascontiguousarray(xy_d, dtype=np.float64).reshape(-1, 1, 2)
     if len(pts) == 0:
         return np.zeros((0, 2))

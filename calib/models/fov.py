@@ -35,17 +35,7 @@ def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.
     """Points -> normalised coordinates, with the Jacobian; valid unless straight backwards (or z <= 0 at
     omega = 0).
 
-    Parameters
-    ----------
-    points_cam : (N, 3) float64
-    params : (1,) float64
-        ``omega``.
-
-    Returns
-    -------
-    xy_d : (N, 2) float64
-    jac : (N, 2, 3) float64
-    valid : (N,) bool
+    Arguments and results as ``DirectionModel.project``; ``params``: ``omega``.
     """
     p = as_points(points_cam)
     (omega,) = as_params(params)

@@ -155,21 +155,9 @@ def distort(xy: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def initial_undistort(xy_d: np.ndarray, params: np.ndarray) -> np.ndarray:
-    """OpenCV's ``undistortPoints`` (default criteria, ``P=None``) on normalised coordinates.
-
-    Parameters
-    ----------
-    xy_d : (N, 2) float64
-        Distorted normalised coordinates.
-    params : (P,) float64
-        Coefficients in OpenCV's order.
-
-    Returns
-    -------
-    (N, 2) float64
-        OpenCV's estimate of the undistorted coordinates (five fixed-point iterations; not converged in
-        general, refined by ``calib.models.inverse.undistort``).
-    """
+    """OpenCV's ``undistortPoints`` (default criteria, ``P=None``) on normalised coordinates: this model's
+    ``DistortionModel.initial_undistort`` (``params`` in OpenCV's order), after five fixed-point iterations
+    not converged in general (``calib.models.inverse.undistort`` refines it)."""
     pts = np.ascontiguousarray(xy_d, dtype=np.float64).reshape(-1, 1, 2)
     if len(pts) == 0:
         return np.zeros((0, 2))

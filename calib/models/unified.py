@@ -33,7 +33,7 @@ import numpy as np
 
 from . import fisheye, opencv
 from .base import DirectionModel
-from .direction import always, as_params, as_points, compose, divided, unit_rows
+from .direction import always, as_params, as_points, as_xy_r2, compose, divided, unit_rows
 
 
 def _w(xi: float) -> float:
@@ -43,17 +43,7 @@ def _w(xi: float) -> float:
 def project(points_cam: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points -> ``(x, y) / (z + xi d)``, with the Jacobian and validity ``z > -w d``.
 
-    Parameters
-    ----------
-    points_cam : (N, 3) float64
-    params : (1,) float64
-        ``xi``.
-
-    Returns
-    -------
-    xy_d : (N, 2) float64
-    jac : (N, 2, 3) float64
-    valid : (N,) bool
+    Arguments and results as ``DirectionModel.project``; ``params``: ``xi``.
     """
     p = as_points(points_cam)
     (xi,) = as_params(params)
@@ -73,9 +63,8 @@ def unproject(xy_d: np.ndarray, params: np.ndarray, tol: float) -> tuple[np.ndar
     Arguments and results as ``DirectionModel.unproject``; closed form (``tol`` unused). ``params``: ``xi``.
     Valid: ``xi <= 1``, or ``|q|^2 < 1 / (xi^2 - 1)``.
     """
-    q = np.ascontiguousarray(xy_d, dtype=np.float64).reshape(-1, 2)
+    q, rho2 = as_xy_r2(xy_d)
     (xi,) = as_params(params)
-    rho2 = q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1]
     with np.errstate(invalid="ignore", divide="ignore"):
         valid = np.isfinite(rho2) & ((xi <= 1.0) | (rho2 * (xi * xi - 1.0) < 1.0))
         lam = (xi + np.sqrt(np.where(valid, 1.0 + (1.0 - xi * xi) * rho2, 1.0))) / (1.0 + rho2)

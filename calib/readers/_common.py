@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..camera import Camera
 from ..errors import CalibrationError
 
 #: A YAML directive line at the top of a file. OpenCV writes ``%YAML:1.0`` (with a colon, which PyYAML
@@ -136,6 +137,26 @@ def load_json(text: str, source: str) -> object:
         raise fail(f"invalid JSON at line {exc.lineno}: {exc.msg}", source) from None
     except RecursionError:
         raise fail("invalid JSON: nested too deeply", source) from None
+
+
+def camera_in(where: str, source: str, *args) -> Camera:
+    """``Camera(*args)``; its one-line error, if it has one, names the entry of the file (``where``)."""
+    try:
+        return Camera(*args)
+    except CalibrationError as exc:
+        raise fail(f"{where}: {exc.problem}", source) from None
+
+
+def load_mapping(probe: "Probe", source: str, what: str, yaml_text: bool = False) -> dict:
+    """The top-level mapping of a YAML (``yaml_text``) or JSON calibration file, or the one-line error that
+    says why the file is not ``what`` (for example ``"a Kalibr camchain file"``): not text, does not
+    parse, or its top level is not a mapping."""
+    if probe.text is None:
+        raise fail(f"not {what} (not a text file)", source)
+    doc = load_yaml(probe.text, source) if yaml_text else load_json(probe.text, source)
+    if not isinstance(doc, dict):
+        raise fail(f"not {what} (top level is not {'a mapping' if yaml_text else 'an object'})", source)
+    return doc
 
 
 class Probe:

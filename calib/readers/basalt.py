@@ -38,8 +38,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..camera import ROTATION_TOLERANCE, Camera
-from ..errors import CalibrationError
-from ._common import Probe, fail, float_value, image_size, load_json, require
+from ._common import Probe, camera_in, fail, float_value, image_size, load_json, require
 
 NAME = "basalt"
 
@@ -125,9 +124,6 @@ def read(probe: Probe, source: str) -> list[Camera]:
         if not isinstance(size, list) or len(size) != 2:
             raise fail(f"resolution[{i}] must be [width, height], got {size!r}", source)
         R, t = _pose(poses[i], f"T_imu_cam[{i}]", source) if poses is not None else (None, None)
-        try:
-            cameras.append(Camera(K, params, model, image_size(size[0], "width", source),
-                                  image_size(size[1], "height", source), R, t, f"cam{i}", source))
-        except CalibrationError as exc:
-            raise fail(f"cam{i}: {exc.problem}", source) from None
+        cameras.append(camera_in(f"cam{i}", source, K, params, model, image_size(size[0], "width", source),
+                                 image_size(size[1], "height", source), R, t, f"cam{i}", source))
     return cameras

@@ -30,8 +30,7 @@ import numpy as np
 
 from .. import conventions
 from ..camera import Camera
-from ..errors import CalibrationError
-from ._common import Probe, fail, float_array, option_image_size, photo_size, radial_tangential, warn
+from ._common import Probe, camera_in, fail, float_array, option_image_size, photo_size, radial_tangential, warn
 from .sparse import SparsePoints
 
 NAME = "bundler"
@@ -145,11 +144,8 @@ def _parse(probe: Probe, source: str, images, image_size):
         cx, cy = conventions.principal_point_from_centre_offset(0.0, 0.0, width, height)
         dist, model = radial_tangential(k1, k2, 0.0, 0.0)
         R, t = conventions.cam_from_world_from_y_up(values[3:12].reshape(3, 3), values[12:15])
-        try:
-            cameras.append(Camera([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]], dist, model, width, height, R, t,
-                                  names[i], source))
-        except CalibrationError as exc:
-            raise fail(f"{where}: {exc.problem}", source) from None
+        cameras.append(camera_in(where, source, [[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]], dist, model, width,
+                                 height, R, t, names[i], source))
         index_of[i] = len(cameras) - 1
         sizes.append((width, height))
     if skipped:

@@ -19,8 +19,7 @@ from __future__ import annotations
 
 from .. import conventions
 from ..camera import Camera
-from ..errors import CalibrationError
-from ._common import Probe, fail, float_array, float_value, image_size, load_json, require, rotation
+from ._common import Probe, camera_in, fail, float_array, float_value, image_size, load_json, require, rotation
 
 NAME = "3dgs"
 DESCRIPTION = "3D Gaussian Splatting cameras.json"
@@ -54,9 +53,6 @@ def read(probe: Probe, source: str) -> list[Camera]:
         cx, cy = conventions.principal_point_from_centre_offset(0.0, 0.0, width, height)
         name = require(entry, "img_name", source, where)
         R = rotation(entry_rotation.reshape(3, 3), where, source).T
-        try:
-            cameras.append(Camera([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], None, "pinhole", width, height,
-                                  R, -R @ position, str(name), source))
-        except CalibrationError as exc:
-            raise fail(f"{where}: {exc.problem}", source) from None
+        cameras.append(camera_in(where, source, [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], None, "pinhole", width,
+                                 height, R, -R @ position, str(name), source))
     return cameras

@@ -38,7 +38,7 @@ import numpy as np
 
 from ..camera import Camera, nearest_rotation
 from ..errors import CalibrationError
-from ._common import Probe, fail, float_array, image_size, load_yaml, require
+from ._common import Probe, camera_in, fail, float_array, image_size, load_mapping, require
 
 NAME = "kalibr"
 
@@ -84,11 +84,7 @@ def _transform(value, what: str, source: str) -> np.ndarray:
 
 def read(probe: Probe, source: str) -> list[Camera]:
     """One camera per ``cam<n>`` entry, posed relative to cam0."""
-    if probe.text is None:
-        raise fail("not a Kalibr camchain file (not a text file)", source)
-    doc = load_yaml(probe.text, source)
-    if not isinstance(doc, dict):
-        raise fail("not a Kalibr camchain file (top level is not a mapping)", source)
+    doc = load_mapping(probe, source, "a Kalibr camchain file", yaml_text=True)
     indices = sorted(int(m.group(1)) for m in (_CAM_KEY.match(str(k)) for k in doc) if m)
     if not indices:
         raise fail("missing key 'cam0' (no camN entries)", source)
@@ -138,9 +134,6 @@ def read(probe: Probe, source: str) -> list[Camera]:
         K = np.array([[intrinsics["fu"], 0.0, intrinsics["pu"]], [0.0, intrinsics["fv"], intrinsics["pv"]],
                       [0.0, 0.0, 1.0]])
         params = np.concatenate([[intrinsics[name] for name in own], dist])
-        try:
-            cameras.append(Camera(K, params, models[kalibr_model], width, height, cam_from_cam0[:3, :3],
-                                  cam_from_cam0[:3, 3], key, source))
-        except CalibrationError as exc:
-            raise fail(f"{key}: {exc.problem}", source) from None
+        cameras.append(camera_in(key, source, K, params, models[kalibr_model], width, height, cam_from_cam0[:3, :3],
+                                 cam_from_cam0[:3, 3], key, source))
     return cameras

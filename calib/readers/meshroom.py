@@ -45,9 +45,8 @@ import numpy as np
 
 from .. import conventions
 from ..camera import Camera
-from ..errors import CalibrationError
-from ._common import (Probe, fail, float_array, image_size, load_json, one_line, radial_tangential, require,
-                      rotation, warn)
+from ._common import (Probe, camera_in, fail, float_array, image_size, load_mapping, one_line, radial_tangential,
+                      require, rotation, warn)
 
 NAME = "meshroom"
 DESCRIPTION = "Meshroom / AliceVision cameras.sfm"
@@ -231,11 +230,7 @@ def _equidistant(entry: dict, fx: float, params: np.ndarray, width: int, height:
 
 def read(probe: Probe, source: str) -> list[Camera]:
     """One camera per reconstructed view of a Meshroom / AliceVision SfM JSON file (see the module docstring)."""
-    if probe.text is None:
-        raise fail("not an AliceVision SfM JSON file (not a text file)", source)
-    doc = load_json(probe.text, source)
-    if not isinstance(doc, dict):
-        raise fail("not an AliceVision SfM JSON file (top level is not an object)", source)
+    doc = load_mapping(probe, source, "an AliceVision SfM JSON file")
     version = _version(doc, source)
 
     def entries(key: str, id_key: str) -> dict:
@@ -278,11 +273,8 @@ def read(probe: Probe, source: str) -> list[Camera]:
                                    source, 9)
         center = _numbers(require(transform, "center", source, pose_where), f"center ({pose_where})", source, 3)
         R = rotation(values_rotation.reshape(3, 3, order="F"), where, source)
-        try:
-            cameras.append(Camera(K, dist, model, width, height, R, -R @ center,
-                                  str(require(view, "path", source, where)), source))
-        except CalibrationError as exc:
-            raise fail(f"{where}: {exc.problem}", source) from None
+        cameras.append(camera_in(where, source, K, dist, model, width, height, R, -R @ center,
+                                 str(require(view, "path", source, where)), source))
     if not cameras:
         raise fail("no reconstructed views (no view's poseId is in 'poses')", source)
     if unposed:

@@ -53,8 +53,7 @@ import numpy as np
 
 from .. import conventions
 from ..camera import Camera
-from ..errors import CalibrationError
-from ._common import (Probe, cam_from_new_world, fail, float_value, image_size, parse_xml, radial_tangential,
+from ._common import (Probe, cam_from_new_world, camera_in, fail, float_value, image_size, parse_xml, radial_tangential,
                       rotation, warn, xml_floats)
 
 NAME = "metashape"
@@ -272,10 +271,7 @@ def read(probe: Probe, source: str) -> list[Camera]:
         world = component_world.get(element.get("component_id"), chunk_world)
         if world is not None:
             R, t = cam_from_new_world(R, t, world)
-        try:
-            cameras.append(Camera(K, dist, model, width, height, R, t, label, source))
-        except CalibrationError as exc:
-            raise fail(f"{where}: {exc.problem}", source) from None
+        cameras.append(camera_in(where, source, K, dist, model, width, height, R, t, label, source))
     if not cameras:
         raise fail(f"no aligned cameras (none of the {len(skipped)} cameras has a <transform>)", source)
     if skipped:

@@ -41,7 +41,7 @@ import numpy as np
 
 from .. import conventions
 from ..camera import Camera
-from ._common import Probe, fail, float_array, float_value, image_size, load_json, require
+from ._common import Probe, fail, float_array, float_value, image_size, load_mapping, require
 
 NAME = "nerf"
 
@@ -167,11 +167,7 @@ def _frame_camera(frame: dict, doc: dict, index: int, source: str) -> Camera:
 
 def read(probe: Probe, source: str) -> list[Camera]:
     """One camera per frame of a transforms.json."""
-    if probe.text is None:
-        raise fail("not a transforms.json file (not a text file)", source)
-    doc = load_json(probe.text, source)
-    if not isinstance(doc, dict):
-        raise fail("not a transforms.json file (top level is not an object)", source)
+    doc = load_mapping(probe, source, "a transforms.json file")
     frames = require(doc, "frames", source)
     if not isinstance(frames, list) or not frames:
         raise fail("'frames' must be a non-empty list", source)

@@ -39,8 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import Camera
-from ..errors import CalibrationError
-from ._common import ByteReader, Probe, fail, float_array, option_image_size, photo_size, rotation, warn
+from ._common import ByteReader, Probe, camera_in, fail, float_array, option_image_size, photo_size, rotation, warn
 from .sparse import SparsePoints
 
 NAME = "openmvs"
@@ -194,10 +193,7 @@ def _cameras(scene: _Scene, probe: Probe, source: str, images, image_size):
         R_pose = rotation(R_pose, f"{where}, platform pose", source)
         R = R_cam @ R_pose
         C = R_pose.T @ C_cam + C_pose
-        try:
-            cameras.append(Camera(K_pixels, None, "pinhole", width, height, R, -R @ C, name, source))
-        except CalibrationError as exc:
-            raise fail(f"{where}: {exc.problem}", source) from None
+        cameras.append(camera_in(where, source, K_pixels, None, "pinhole", width, height, R, -R @ C, name, source))
         index_of[i] = len(cameras) - 1
     if uncalibrated:
         warn(f"{uncalibrated} image(s) without a pose (not calibrated) skipped", source)

@@ -58,9 +58,8 @@ from scipy.spatial.transform import Rotation
 
 from .. import conventions
 from ..camera import Camera
-from ..errors import CalibrationError
-from ._common import (Probe, cam_from_new_world, fail, float_array, float_value, image_size, load_json, one_line,
-                      radial_tangential, require, warn)
+from ._common import (Probe, cam_from_new_world, camera_in, fail, float_array, float_value, image_size, load_json,
+                      one_line, radial_tangential, require, warn)
 
 NAME = "opensfm"
 DESCRIPTION = "OpenSfM / OpenDroneMap reconstruction.json"
@@ -249,10 +248,7 @@ def read(probe: Probe, source: str, world: str = "file") -> list[Camera]:
             R = Rotation.from_rotvec(rotvec).as_matrix()
             if world_from_file is not None:
                 R, t = cam_from_new_world(R, t, world_from_file)
-            try:
-                cameras.append(Camera(K, dist, model, width, height, R, t, name, source))
-            except CalibrationError as exc:
-                raise fail(f"{shot_where}: {exc.problem}", source) from None
+            cameras.append(camera_in(shot_where, source, K, dist, model, width, height, R, t, name, source))
     if len(doc) > 1:
         warn(f"{len(doc)} reconstructions read together: they share a frame only when OpenSfM aligned them to "
              f"GPS", source)

@@ -35,8 +35,7 @@ import numpy as np
 
 from .. import conventions
 from ..camera import Camera
-from ..errors import CalibrationError
-from ._common import (Probe, fail, float_array, local_name, one_line, option_image_size, parse_xml,
+from ._common import (Probe, camera_in, fail, float_array, local_name, one_line, option_image_size, parse_xml,
                       photo_size, radial_tangential, rotation, warn)
 
 NAME = "realitycapture"
@@ -140,11 +139,8 @@ def camera_from_rc(name: str, width: int, height: int, focal_35mm: float, ppu: f
         conventions.pixels_from_longer_side_units(ppv, width, height), width, height)
     dist, model = radial_tangential(k1, k2, p1, p2, k3)
     R = rotation(R, name, source)
-    try:
-        return Camera([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]], dist, model, width, height, R, -R @ centre,
-                      name, source)
-    except CalibrationError as exc:
-        raise fail(f"{name}: {exc.problem}", source) from None
+    return camera_in(name, source, [[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]], dist, model, width, height, R,
+                     -R @ centre, name, source)
 
 
 def _sidecar_camera(path: Path, text: str, images, fixed) -> Camera | None:

@@ -11,7 +11,7 @@ world origin, named ``camera_name`` when the file has one.
 from __future__ import annotations
 
 from ..camera import Camera
-from ._common import Probe, camera_matrix, fail, float_array, image_size, load_yaml, require
+from ._common import Probe, camera_matrix, fail, float_array, image_size, load_mapping, require
 
 NAME = "ros"
 
@@ -53,11 +53,7 @@ def _data(doc: dict, key: str, source: str, rows_cols: tuple[int, int] | None = 
 
 def read(probe: Probe, source: str) -> list[Camera]:
     """One camera at the world origin from a ROS camera_info YAML file."""
-    if probe.text is None:
-        raise fail("not a ROS camera_info file (not a text file)", source)
-    doc = load_yaml(probe.text, source)
-    if not isinstance(doc, dict):
-        raise fail("not a ROS camera_info file (top level is not a mapping)", source)
+    doc = load_mapping(probe, source, "a ROS camera_info file", yaml_text=True)
     msg_keys = None if "camera_matrix" in doc else _message_keys(doc)
     if msg_keys is None:
         K = camera_matrix(_data(doc, "camera_matrix", source, (3, 3)), "camera_matrix.data", source)
