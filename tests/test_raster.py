@@ -17,6 +17,7 @@ import pytest
 
 from calib import Camera
 from visibility import raster as R
+from visibility import raster_canvas as RC
 from visibility import raster_gl as GL
 from visibility.check import check, check_view, depth_tolerance, edge_band, write_check
 from visibility.mesh import load_mesh
@@ -137,7 +138,7 @@ def test_every_id_is_a_face_of_the_mesh(suzanne):
 def test_more_faces_than_one_pass_holds(monkeypatch, suzanne):
     cam = _posed(_camera(120, 90, fx=110.0, fy=110.0, cx=59.5, cy=44.5), eye=(0.3, -2.4, 0.4), target=(0, 0, 0))
     one = rasterize(cam, suzanne)
-    monkeypatch.setattr(R, "IDS_PER_PASS", 97)
+    monkeypatch.setattr(RC, "IDS_PER_PASS", 97)
     many = rasterize(cam, suzanne)
     assert many.stats["passes"] == -(-suzanne.n_faces // 97) > 1 and one.stats["passes"] == 1
     np.testing.assert_array_equal(many.face_id, one.face_id)
@@ -281,7 +282,7 @@ def test_tiles_give_the_same_picture(monkeypatch, suzanne):
     cam = _posed(_camera(150, 110, fx=140.0, fy=140.0, cx=74.5, cy=54.5, dist=OPENCV_SAMPLE_DIST, model="opencv"),
                  eye=(0.3, -2.0, 0.4), target=(0, 0, 0))
     whole = check_view(cam, suzanne)
-    monkeypatch.setattr(R, "TILE", 23)
+    monkeypatch.setattr(RC, "TILE", 23)
     tiled = check_view(cam, suzanne)
     assert tiled.raster.stats["tiles"] > 4 and whole.raster.stats["tiles"] == 1
     np.testing.assert_array_equal(tiled.raster.face_id, whole.raster.face_id)

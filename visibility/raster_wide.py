@@ -14,10 +14,10 @@ through the engine's own ray (``camera.rays_cam()``, the directions ``Scene.cast
   with its whole 2x2 interpolation neighbourhood. When every face in front of a view has all its vertices in
   front, rays outside the box of their projections cannot hit and are left off the canvas.
 - **Drawing.** Each view is drawn as the plane models' canvas is (single sample, 24-bit window depth,
-  camera-relative float32 vertices, several passes for large meshes, tiles of ``raster.TILE``); the cube
+  camera-relative float32 vertices, several passes for large meshes, tiles of ``raster_canvas.TILE``); the cube
   face's rotation goes into the projection matrix, where, as a signed permutation, it rounds nothing.
 - **Resolution.** A view's focal length (canvas pixels per unit of its plane) is the largest over its pixels
-  of the inverse of ``raster.smallest_stretch``, the plane distance between neighbouring pixels' rays in the
+  of the inverse of ``raster_canvas.smallest_stretch``, the plane distance between neighbouring pixels' rays in the
   direction they are closest, so that a canvas pixel is no larger than an image pixel anywhere on it, and
   the nearest canvas sample lies within 0.71 image pixels of the ray. It is capped at
   ``MAX_VIEW_FOCAL_REL`` times the median of that need over all the camera's pixels: an equirectangular
@@ -33,7 +33,7 @@ through the engine's own ray (``camera.rays_cam()``, the directions ``Scene.cast
   clipped, ``near_clipped``). A camera inside a room or a closed mesh, whose every view has faces behind its
   plane, keeps the depth precision of its nearest surface instead of falling to that floor. A view whose
   bound lies beyond its ``zfar`` sees nothing and is not drawn.
-- **Resampling.** Face ids nearest neighbour (``raster.nearest_sample``, float64); window depth ``w``
+- **Resampling.** Face ids nearest neighbour (``raster_canvas.nearest_sample``, float64); window depth ``w``
   interpolated on the pixel's face, as for the plane models (exact where the 2x2 canvas pixels around the
   ray, or three of them, show that face). The view's depth ``z_view`` is made the kind ``Scene.cast``
   writes (``depth_kind_for``): the ray distance ``z_view / cos`` or z along the optical axis
@@ -50,7 +50,8 @@ import numpy as np
 
 from calib import conventions
 
-from . import raster as _r
+from . import raster_canvas as _c
+from . import raster_gl as _g
 from .accel.central import assign_views, depth_is_distance
 
 DEPTH_KINDS = ("z", "ray_distance")
@@ -104,7 +105,7 @@ def _view_gl(R_view: np.ndarray) -> np.ndarray:
 
 
 def _stretch_needs(dirs_cam, valid, H, W, views):
-    """Per view, the focals its pixels need (1 / ``raster.smallest_stretch`` on its plane), (M_v,) float64."""
+    """Per view, the focals its pixels need (1 / ``raster_canvas.smallest_stretch`` on its plane), (M_v,) float64."""
     needs = []
     for _, R_view, pixels in views:
         d_view = dirs_cam @ R_view.T
@@ -114,12 +115,12 @@ def _stretch_needs(dirs_cam, valid, H, W, views):
         B = np.where(ok, d_view[:, 1] / z, 0.0).reshape(H, W)
         own = np.zeros(H * W, bool)
         own[pixels] = True
-        st = _r.smallest_stretch(A, B, ok.reshape(H, W), own.reshape(H, W))
+        st = _c.smallest_stretch(A, B, ok.reshape(H, W), own.reshape(H, W))
         needs.append(1.0 / st[st > 0])
     return needs
 
 
-def rasterize_directions(camera, mesh, backface: str, oversample: float, rays, depth_kind, t0) -> "_r.Raster":
+def rasterize_directions(camera, mesh, backface: str, oversample: float, rays, depth_kind, t0) -> "_c.Raster":
     """``visibility.raster.rasterize`` for a camera whose rays are unit directions (see the module docstring);
     ``mesh`` is a loaded ``Mesh``, ``t0`` the caller's start time."""
     if depth_kind is None:
@@ -158,7 +159,7 @@ def rasterize_directions(camera, mesh, backface: str, oversample: float, rays, d
             used = np.unique(faces[front])
             proj = (points_cam[used] @ R_view[:2].T) / z_vert[used, None]
             lo, hi = proj.min(axis=0), proj.max(axis=0)
-            pad = _r.BOUNDS_PAD_REL * (1.0 + np.maximum(np.abs(lo), np.abs(hi)))
+            pad = _c.BOUNDS_PAD_REL * (1.0 + np.maximum(np.abs(lo), np.abs(hi)))
             reach = np.all((xy >= lo - pad) & (xy <= hi + pad), axis=1)
         elif not front.any():
             reach[:] = False
@@ -178,19 +179,19 @@ def rasterize_directions(camera, mesh, backface: str, oversample: float, rays, d
         p["lo"], p["hi"] = p["xy"][p["reach"]].min(axis=0), p["xy"][p["reach"]].max(axis=0)
 
     def size(p, f):
-        return np.ceil(f * (p["hi"] - p["lo"])).astype(int) + 2 * _r.CANVAS_PAD + 1
+        return np.ceil(f * (p["hi"] - p["lo"])).astype(int) + 2 * _c.CANVAS_PAD + 1
 
     shrink = 1.0
     while drawn and (sum(float(np.prod(size(p, p["focal"] * shrink).astype(float))) for p in drawn)
-                     > _r.MAX_CANVAS_PIXELS or max(size(p, p["focal"] * shrink).max() for p in drawn)
-                     > _r.MAX_CANVAS_SIDE):
+                     > _c.MAX_CANVAS_PIXELS or max(size(p, p["focal"] * shrink).max() for p in drawn)
+                     > _c.MAX_CANVAS_SIDE):
         shrink *= 0.9
     for p in drawn:
         f = p["focal"] * shrink
         p["focal"] = f
         Wc, Hc = (int(n) for n in size(p, f))
         p["size"] = (Wc, Hc)
-        p["K"] = np.array([[f, 0.0, _r.CANVAS_PAD - f * p["lo"][0]], [0.0, f, _r.CANVAS_PAD - f * p["lo"][1]],
+        p["K"] = np.array([[f, 0.0, _c.CANVAS_PAD - f * p["lo"][0]], [0.0, f, _c.CANVAS_PAD - f * p["lo"][1]],
                            [0.0, 0.0, 1.0]])
 
     # -- each view's depth range along its axis
@@ -198,7 +199,7 @@ def rasterize_directions(camera, mesh, backface: str, oversample: float, rays, d
         p["tri_z"][p["front"]].min() <= 0.0 for p in drawn) else None
     for p in drawn:
         tz = p["tri_z"][p["front"]]
-        zfar = float(tz.max()) * (1.0 + _r.NEAR_FAR_MARGIN)
+        zfar = float(tz.max()) * (1.0 + _c.NEAR_FAR_MARGIN)
         zmin = float(tz.min())
         bound = zmin if zmin > 0.0 else 0.0
         if zmin <= 0.0:
@@ -207,8 +208,8 @@ def rasterize_directions(camera, mesh, backface: str, oversample: float, rays, d
                        - K[:2, 2]) / K[0, 0]
             cos_min = 1.0 / np.sqrt(1.0 + float((corners ** 2).sum(axis=1).max()))
             bound = float(distances[p["front"]].min()) * cos_min
-        znear = bound * (1.0 - _r.NEAR_FAR_MARGIN)
-        floor = _r.NEAR_FLOOR_REL * zfar
+        znear = bound * (1.0 - _c.NEAR_FAR_MARGIN)
+        floor = _c.NEAR_FLOOR_REL * zfar
         p["near_clipped"] = bool(znear < floor)
         p["znear"], p["zfar"] = max(znear, floor), zfar
         # nothing in front is nearer than the bound, and nothing is farther than zfar: the frustum is empty
@@ -228,9 +229,9 @@ def rasterize_directions(camera, mesh, backface: str, oversample: float, rays, d
     render_s = 0.0
     for p in drawn:
         vstats = {}
-        with _r.LOCK:
+        with _g.LOCK:
             t1 = time.perf_counter()
-            index, wdepth = _r._render_canvas(points_gl, faces, p["K"], p["size"], p["znear"], p["zfar"],
+            index, wdepth = _c.render_canvas(points_gl, faces, p["K"], p["size"], p["znear"], p["zfar"],
                                               backface == "cull", vstats, view_gl=_view_gl(p["R"]))
             render_s += time.perf_counter() - t1
         k = len(raster_views)
@@ -238,10 +239,10 @@ def rasterize_directions(camera, mesh, backface: str, oversample: float, rays, d
         xy, cos = p["xy"][p["reach"]], p["cos"][p["reach"]]
         K = p["K"]
         uv = np.stack([K[0, 0] * xy[:, 0] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]], axis=1)
-        q = _r.nearest_sample(uv, True)
+        q = _c.nearest_sample(uv, True)
         idx = index[q[:, 1].astype(np.int64), q[:, 0].astype(np.int64)]
         hit = idx >= 0
-        w, ex = _r._sample_depth(index, wdepth, uv[hit], idx[hit], nearest=q[hit])
+        w, ex = _c.sample_depth(index, wdepth, uv[hit], idx[hit], nearest=q[hit])
         del index, wdepth
         n, f = p["znear"], p["zfar"]
         fac = 1.0 / cos if depth_kind == "ray_distance" else dirs_cam[pix, 2] / cos
@@ -251,19 +252,19 @@ def rasterize_directions(camera, mesh, backface: str, oversample: float, rays, d
         view_index[pix] = k
         ray_uv[pix] = uv
         factor[pix] = fac
-        raster_views.append(_r.RasterView(p["name"], p["R"], K, p["size"], n, f))
+        raster_views.append(_c.RasterView(p["name"], p["R"], K, p["size"], n, f))
         view_stats.append(dict(view=p["name"], pixels=int(len(p["pixels"])), canvas_size=list(p["size"]),
                                focal=p["focal"], focal_needed=p["need"], focal_capped=bool(p["capped"]),
                                znear=n, zfar=f, near_clipped=p["near_clipped"],
-                               depth_bound=float(_r.depth_step(f, n, f) * np.abs(fac).max()),
+                               depth_bound=float(_c.depth_step(f, n, f) * np.abs(fac).max()),
                                tiles=vstats.get("tiles", 0), passes=vstats.get("passes", 1)))
         stats["tiles"] += vstats.get("tiles", 0)
         stats["passes"] = vstats.get("passes", 1)
     stats.update(views=view_stats, canvas_pixels=int(sum(p["size"][0] * p["size"][1] for p in drawn)),
                  canvas_shrink=shrink, near_clipped=any(p["near_clipped"] for p in drawn),
-                 subpixel_bits=_r.subpixel_bits(), render_s=render_s)
+                 subpixel_bits=_g.subpixel_bits(), render_s=render_s)
     if drawn:
-        stats["platform"] = _r.load_gl().platform
+        stats["platform"] = _g.load_gl().platform
 
     hit = face_idx >= 0
     face_id = np.where(hit, draw[np.where(hit, face_idx, 0)], -1).astype(np.int32).reshape(H, W)
@@ -273,7 +274,7 @@ def rasterize_directions(camera, mesh, backface: str, oversample: float, rays, d
     bound = max((v["depth_bound"] for v in view_stats), default=0.0)
     one = raster_views[0] if len(raster_views) == 1 else None
     stats["total_s"] = time.perf_counter() - t0
-    return _r.Raster(face_id, depth.astype(np.float32), depth, znear, zfar, bound, rendered.reshape(H, W),
+    return _c.Raster(face_id, depth.astype(np.float32), depth, znear, zfar, bound, rendered.reshape(H, W),
                      exact.reshape(H, W), None if one is None else one.K, None if one is None else one.size, stats,
                      depth_kind=depth_kind, views=raster_views, view_index=view_index.reshape(H, W), ray_uv=ray_uv,
                      depth_factor=factor.reshape(H, W), directions=True)
