@@ -61,7 +61,7 @@ import cv2
 import numpy as np
 
 from .mesh import load_mesh
-from .outputs import remove_stale_temporaries, write_bytes_atomic
+from .outputs import remove_stale_temporaries, write_bytes_atomic, write_text_atomic
 from .raster import Raster, depth_step, rasterize
 from .scene import Scene
 
@@ -390,7 +390,6 @@ def _explain(scene: Scene, camera, raster: Raster, geo: _Geometry, d_cam, fe, fr
     return _Explained(ys, xs, e, r, resampled, explained_edge, explained_tie, unexplained, offset, tol_px)
 
 
-
 def _diff_image(camera, raster: Raster, valid, compared, band, he, hr, same, id_diff, ex: _Explained) -> np.ndarray:
     """The RGB picture of where the two agree, differ, and why (``DIFF_COLOURS``)."""
     H, W = camera.height, camera.width
@@ -542,5 +541,5 @@ def write_check(result: CheckResult, out_dir, view: str) -> Path:
     if not ok:
         raise RuntimeError("cannot encode diff.png")
     write_bytes_atomic(folder / "diff.png", png.tobytes())
-    write_bytes_atomic(folder / "check.json", (json.dumps(result.report, indent=2) + "\n").encode())
+    write_text_atomic(folder / "check.json", json.dumps(result.report, indent=2) + "\n")
     return folder

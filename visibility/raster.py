@@ -74,11 +74,12 @@ from calib import conventions
 
 from .kernels.methods import BACKFACE_MODES
 from .mesh import load_mesh
-from .raster_canvas import (BOUNDS_PAD_REL, CANVAS_PAD, MAX_CANVAS_PIXELS, MAX_CANVAS_SIDE,  # noqa: F401
-                            NEAR_FAR_MARGIN, NEAR_FLOOR_REL, Raster, RasterView, depth_step, render_canvas,
-                            sample_depth, smallest_stretch)
-from .raster_gl import (PLATFORM_ENV, PLATFORMS, LOCK, RasterUnavailable, ensure_available,  # noqa: F401
-                        gl_platform, load_gl, release_renderers, subpixel_bits)
+from .raster_canvas import (BOUNDS_PAD_REL, CANVAS_PAD, MAX_CANVAS_PIXELS, MAX_CANVAS_SIDE, NEAR_FAR_MARGIN,
+                            NEAR_FLOOR_REL, Raster, RasterView, depth_step, render_canvas, sample_depth,
+                            smallest_stretch)
+# RasterUnavailable, ensure_available and release_renderers are this module's API as well (raster_gl's)
+from .raster_gl import (LOCK, RasterUnavailable, ensure_available, load_gl, release_renderers,  # noqa: F401
+                        subpixel_bits)
 from .raster_wide import rasterize_directions
 
 

@@ -147,7 +147,7 @@ def camera_in(where: str, source: str, *args) -> Camera:
         raise fail(f"{where}: {exc.problem}", source) from None
 
 
-def load_mapping(probe: "Probe", source: str, what: str, yaml_text: bool = False) -> dict:
+def load_mapping(probe: Probe, source: str, what: str, yaml_text: bool = False) -> dict:
     """The top-level mapping of a YAML (``yaml_text``) or JSON calibration file, or the one-line error that
     says why the file is not ``what`` (for example ``"a Kalibr camchain file"``): not text, does not
     parse, or its top level is not a mapping."""

@@ -208,14 +208,6 @@ def _write_tile_misses(tx, ty, tw, th, width, out_f, out_t, out_depth, out_bary)
             _write_miss((ty + j) * width + tx + i, out_f, out_t, out_depth, out_bary)
 
 
-@njit(cache=True)
-def _write_cell(pix_list, p0, m, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary):
-    """A cell's hits (its misses are written up front, by ``cast_camera``)."""
-    for q in range(m):
-        if bf[q] >= 0:
-            _write(pix_list[p0 + q], bf[q], bt[q], bu[q], bv[q], rd[q, 3], out_f, out_t, out_depth, out_bary)
-
-
 @njit(cache=True, parallel=True)
 def cast_pinhole_tiles(verts, origin, faces, cand, box, zmin, lines, cell_start, cell_items, nx, ny, width, height,
                        fx, skew, cx, fy, cy, R, cull_back, out_f, out_t, out_depth, out_bary):
@@ -287,7 +279,8 @@ def cell_ray(q, cell_xy, cell_dcam, cell_zview, cell_dfac, R, from_dirs):
 
 @njit(cache=True)
 def _write_cell_rays(pix_list, p0, npix, bt, bf, bu, bv, dfac, out_f, out_t, out_depth, out_bary):
-    """A cell's hits, depth = t times each pixel's depth factor; its misses are written up front."""
+    """A cell's hits, depth = t times each pixel's depth factor (``dfac``); its misses are written up front,
+    by ``cast_camera``."""
     for q in range(npix):
         if bf[q] >= 0:
             _write(pix_list[p0 + q], bf[q], bt[q], bu[q], bv[q], dfac[q], out_f, out_t, out_depth, out_bary)
@@ -485,7 +478,7 @@ def cast_scattered_cells_method(verts, verts_cam, faces, cand, box, zmin, lines,
                     t, u, v = method_hit(code, ax, ay, az, bx, by, bz, cx_, cy_, cz_, pa, pb, pc,
                                          rf[q, 0], rf[q, 1], rf[q, 2], rf[q, 3], rf[q, 4], rf[q, 5], cull_back)
                     _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
-            _write_cell(pix_list, p0, npix, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary)
+            _write_cell_rays(pix_list, p0, npix, bt, bf, bu, bv, rd[:, 3], out_f, out_t, out_depth, out_bary)
 
 
 def miss_outputs(n):

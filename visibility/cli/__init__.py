@@ -34,10 +34,10 @@ def build_parser() -> Parser:
 
 
 def _input_errors() -> tuple:
-    """The exceptions that are bad input, exit status 2 (imported when ``main`` runs: ``raster`` is heavy)."""
+    """The exceptions that are bad input, exit status 2 (imported only when an error reaches ``main``)."""
     from calib import InputError
 
-    from ..raster import RasterUnavailable
+    from ..raster_gl import RasterUnavailable
 
     return (InputError, FileError, UsageError, RasterUnavailable)
 

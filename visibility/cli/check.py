@@ -47,13 +47,13 @@ DEPTH_KIND_WORDS = {"z": "z", "ray_distance": "ray distance"}
 
 def run_check(args) -> int:
     """Run ``visibility check`` for parsed ``args``; 0 on success. Bad input and a missing headless OpenGL
-    raise (``calib.InputError``, ``raster.RasterUnavailable``), before any view is cast."""
+    raise (``calib.InputError``, ``raster_gl.RasterUnavailable``), before any view is cast."""
     from calib import CalibrationError, load_cameras
 
     from ..batch import BatchError, make_views
     from ..check import check_view, write_check
     from ..mesh import load_mesh
-    from ..raster import ensure_available
+    from ..raster_gl import ensure_available
     from ..scene import Scene
 
     cameras = load_cameras(args.calib, args.format)
