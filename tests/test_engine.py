@@ -5,11 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from numba import njit
 
 from calib import Camera
 from visibility import Scene
 from visibility.accel import tiles
+from visibility.accel.binning import SUB_MAX, SUB_PIXELS, sub_index
+from visibility.accel.views import scattered_pixels
 from visibility.kernels import cases, mt
 from visibility.kernels.reference import closest_hits, mt_all_pairs
 from helpers import TIE_REL, pinhole, plain_barycentrics, unit_mesh
@@ -311,3 +315,48 @@ def test_watertight_rule_closes_vertex_fans():
     assert total > 1000
     assert leaks_plain > 0, "the case must be hard: plain M-T leaks at some of these vertices"
     assert leaks_engine == 0, f"{leaks_engine} of {total} rays through fan vertices leak"
+
+
+# ------------------------------------------------------------------ a scattered view's cells and sub-cells
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 3000), crowd=st.floats(0.0, 1.0),
+       box=st.tuples(st.floats(-0.2, 1.2), st.floats(-0.2, 1.2), st.floats(-0.2, 1.2), st.floats(-0.2, 1.2)))
+def test_subcells_hold_their_pixels_and_every_box_finds_its_pixels(seed, n, crowd, box):
+    """Every pixel lies in its cell and sub-cell, a cell's sub-cells are row-major runs of its pixels,
+    and the sub-cell rows a box's range selects (as the scattered loop takes it) hold every pixel inside
+    the box, for evenly spread pixels and for pixels crowded into a corner (a fisheye's rim)."""
+    rng = np.random.default_rng(seed)
+    xy = rng.random((n, 2))
+    k = int(crowd * n)
+    xy[:k] = 0.3 + 1e-3 * rng.random((k, 2))  # crowded: many pixels in one cell
+    valid = rng.random(n) > 0.1
+    sp = scattered_pixels(xy, valid, np.array([[200.0, 0.0, 10.0], [0.0, 200.0, 20.0], [0.0, 0.0, 1.0]]))
+    if not valid.any():
+        return
+    uv = sp.pix_uv
+    assert sorted(sp.pix_list.tolist()) == np.flatnonzero(sp.good).tolist()
+    u0, u1 = sorted((10.0 + 200.0 * box[0], 10.0 + 200.0 * box[1]))
+    v0, v1 = sorted((20.0 + 200.0 * box[2], 20.0 + 200.0 * box[3]))
+    for c in range(sp.nx * sp.ny):
+        s = int(sp.cell_sub[c])
+        assert s == 1 or (s <= SUB_MAX and sp.pix_start[c + 1] - sp.pix_start[c] > SUB_PIXELS * (s // 2) ** 2)
+        ci, cj = c % sp.nx, c // sp.nx
+        sub = sp.cell / s
+        for sj in range(s):
+            for si in range(s):
+                k0 = sp.sub_base[c] + sj * s + si
+                for p in sp.pix_list[sp.sub_start[k0]:sp.sub_start[k0 + 1]]:
+                    assert min(int(np.floor((uv[p, 0] - sp.x0) / sp.cell)), sp.nx - 1) == ci
+                    assert min(int(np.floor((uv[p, 1] - sp.y0) / sp.cell)), sp.ny - 1) == cj
+                    assert sub_index(uv[p, 0], sp.x0, sub, ci * s, s) == si
+                    assert sub_index(uv[p, 1], sp.y0, sub, cj * s, s) == sj
+        # the pixels the loop visits for the box, against those inside it
+        i0, i1 = sub_index(u0, sp.x0, sub, ci * s, s), sub_index(u1, sp.x0, sub, ci * s, s)
+        j0, j1 = sub_index(v0, sp.y0, sub, cj * s, s), sub_index(v1, sp.y0, sub, cj * s, s)
+        seen = set()
+        for sj in range(j0, j1 + 1):
+            row = sp.sub_base[c] + sj * s
+            seen.update(sp.pix_list[sp.sub_start[row + i0]:sp.sub_start[row + i1 + 1]].tolist())
+        mine = sp.pix_list[sp.pix_start[c]:sp.pix_start[c + 1]]
+        inside = {int(p) for p in mine if u0 <= uv[p, 0] <= u1 and v0 <= uv[p, 1] <= v1}
+        assert inside <= seen

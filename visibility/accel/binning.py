@@ -9,6 +9,9 @@ of its edge lines (``frustum.rect_outside``, the tile/edge test of binning raste
 can hit it. Both passes (count, fill) run in parallel over contiguous parts of the faces, each part
 writing its own slice of every cell's list, so a cell lists its faces in candidate order whatever the
 number of threads.
+
+A scattered view's pixels are sorted into the same cells, and inside each cell into a grid of sub-cells
+(``sort_pixels_into_cells``), so that a face reads only the pixels of the sub-cells its box meets.
 """
 
 from __future__ import annotations
@@ -116,12 +119,52 @@ def bin_faces(box, keep, lines, x0, y0, cell, nx, ny):
     return _bin(box, keep, lines, float(x0), float(y0), float(cell), int(nx), int(ny), n_parts)
 
 
+#: A scattered view's cell is split into S x S sub-cells, S the smallest power of two (at most
+#: ``SUB_MAX``) that leaves at most ``SUB_PIXELS`` pixels per sub-cell on average: a face then reads
+#: only the rows of sub-cells its box meets. A cell of ~64 pixels gets 8 x 8; a fisheye's rim or an
+#: equirectangular image's poles, which crowd thousands of pixels into one cell, get more. (2 against 4
+#: and 8 pixels: the fisheye inside nefertiti's loop 31-35 ms against 33-36 and 38-39 ms, and 36-44 ms
+#: with the quadtrees of 16-pixel leaves this replaced.)
+SUB_PIXELS = 2
+SUB_MAX = 64
+
+
+@njit(cache=True, inline="always")
+def sub_index(x, origin, sub, first, s):
+    """The sub-cell column (or row) of ``x`` in a cell whose first sub-cell column is ``first`` (of the
+    view's grid of sub-cells of size ``sub``), clamped to the cell's ``s`` columns. Monotone in ``x``, so a
+    box's range of sub-cells, taken by the same function, holds every pixel inside the box. ``sub`` is
+    ``cell / s`` with ``s`` a power of two, so that ``(x - origin) / sub`` is exactly ``s`` times the cell
+    coordinate and a pixel's sub-cell lies in its cell."""
+    k = np.floor((x - origin) / sub) - first
+    if k < 0.0:
+        return 0
+    if k > s - 1:
+        return s - 1
+    return int(k)
+
+
 @njit(cache=True)
 def sort_pixels_into_cells(pix_uv, valid, x0, y0, cell, nx, ny):
-    """CSR lists of valid pixels per cell by their undistorted coordinates ``pix_uv`` (N, 2)."""
+    """The valid pixels per cell by their undistorted coordinates ``pix_uv`` (N, 2), and per sub-cell.
+
+    Returns
+    -------
+    pix_start : (nx*ny + 1,) int64
+    pix_list : (G,) int64
+        The pixels of cell c are ``pix_list[pix_start[c]:pix_start[c + 1]]``, sub-cell after sub-cell
+        (row-major in the cell), so that a row of sub-cells is one contiguous run.
+    cell_sub : (nx*ny,) int64
+        S, the cell's sub-cells per side (``SUB_PIXELS``).
+    sub_base : (nx*ny,) int64
+        The index of the cell's first sub-cell; its sub-cell (si, sj) is ``sub_base[c] + sj * S + si``.
+    sub_start : (T + 1,) int64
+        Each sub-cell's first position in ``pix_list`` (CSR over every cell's sub-cells).
+    """
     N = pix_uv.shape[0]
+    n_cells = nx * ny
     cell_of = np.full(N, -1, np.int64)
-    counts = np.zeros(nx * ny + 1, np.int64)
+    counts = np.zeros(n_cells, np.int64)
     for p in range(N):
         if not valid[p]:
             continue
@@ -129,138 +172,40 @@ def sort_pixels_into_cells(pix_uv, valid, x0, y0, cell, nx, ny):
         j = _clamp_cell(pix_uv[p, 1], y0, cell, ny)
         c = j * nx + i
         cell_of[p] = c
-        counts[c + 1] += 1
-    start = np.cumsum(counts)
-    fill = start[:-1].copy()
-    out = np.empty(start[-1], np.int64)
+        counts[c] += 1
+    cell_sub = np.ones(n_cells, np.int64)
+    sub_base = np.empty(n_cells, np.int64)
+    total = 0
+    for c in range(n_cells):
+        s = 1
+        while counts[c] > SUB_PIXELS * s * s and s < SUB_MAX:
+            s *= 2
+        cell_sub[c] = s
+        sub_base[c] = total
+        total += s * s
+    key = np.full(N, -1, np.int64)
+    sub_count = np.zeros(total + 1, np.int64)
     for p in range(N):
         c = cell_of[p]
-        if c >= 0:
-            out[fill[c]] = p
-            fill[c] += 1
-    return start, out
-
-
-#: A node of a cell's pixel tree with more pixels than this is split in four (at the centre of its pixels'
-#: box); at most ``PIXEL_TREE_DEPTH`` levels (pixels that coincide cannot be split).
-PIXEL_LEAF = 16
-PIXEL_TREE_DEPTH = 16
-
-
-@njit(cache=True)
-def _room_for(need, cap, node_box, node_range, node_child, node_depth):
-    """The quadtree's node arrays with room for ``need`` nodes (capacity doubled when short)."""
-    if need <= cap:
-        return cap, node_box, node_range, node_child, node_depth
-    cap *= 2
-    return (cap, _grown_rows(node_box, cap), _grown_rows(node_range, cap), _grown(node_child, cap, -1),
-            _grown(node_depth, cap, 0))
-
-
-@njit(cache=True)
-def pixel_trees(pix_uv, pix_start, pix_list):
-    """Each cell's pixels as a quadtree, for views whose pixels are spread unevenly over the plane (a
-    fisheye's rim, an equirectangular image's poles, where thousands of pixels crowd into one cell): a face
-    then visits only the nodes its box meets.
-
-    Returns
-    -------
-    order : (G,) int64
-        ``pix_list`` reordered so that every node's pixels are contiguous.
-    node_box : (M, 4) float64
-        Each node's box of its pixels (umin, umax, vmin, vmax); empty nodes (+inf, -inf, ...).
-    node_range : (M, 2) int64
-        Its pixels, ``order[node_range[k, 0]:node_range[k, 1]]``.
-    node_child : (M,) int64
-        Its first child (the four are contiguous), -1 for a leaf.
-    cell_root : (n_cells,) int64
-        The root node of each cell.
-    """
-    n_cells = pix_start.shape[0] - 1
-    G = pix_list.shape[0]
-    order = pix_list.copy()
-    scratch = np.empty(G, np.int64)
-    cap = max(16, 2 * n_cells + G // 4)
-    node_box = np.empty((cap, 4))
-    node_range = np.empty((cap, 2), np.int64)
-    node_child = np.full(cap, -1, np.int64)
-    node_depth = np.zeros(cap, np.int64)
-    cell_root = np.empty(n_cells, np.int64)
-    n = 0
-    work = np.empty(64 * PIXEL_TREE_DEPTH, np.int64)
+        if c < 0:
+            continue
+        s = cell_sub[c]
+        sub = cell / s
+        si = sub_index(pix_uv[p, 0], x0, sub, (c % nx) * s, s)
+        sj = sub_index(pix_uv[p, 1], y0, sub, (c // nx) * s, s)
+        k = sub_base[c] + sj * s + si
+        key[p] = k
+        sub_count[k + 1] += 1
+    sub_start = np.cumsum(sub_count)
+    fill = sub_start[:-1].copy()
+    pix_list = np.empty(sub_start[-1], np.int64)
+    for p in range(N):
+        k = key[p]
+        if k >= 0:
+            pix_list[fill[k]] = p
+            fill[k] += 1
+    pix_start = np.empty(n_cells + 1, np.int64)
     for c in range(n_cells):
-        cap, node_box, node_range, node_child, node_depth = _room_for(n + 1, cap, node_box, node_range, node_child,
-                                                                      node_depth)
-        cell_root[c] = n
-        node_range[n, 0] = pix_start[c]
-        node_range[n, 1] = pix_start[c + 1]
-        node_depth[n] = 0
-        n += 1
-        sp = 0
-        work[sp] = n - 1
-        sp += 1
-        while sp > 0:
-            sp -= 1
-            k = work[sp]
-            a, b = node_range[k, 0], node_range[k, 1]
-            u0 = np.inf
-            u1 = -np.inf
-            v0 = np.inf
-            v1 = -np.inf
-            for q in range(a, b):
-                p = order[q]
-                u0 = min(u0, pix_uv[p, 0])
-                u1 = max(u1, pix_uv[p, 0])
-                v0 = min(v0, pix_uv[p, 1])
-                v1 = max(v1, pix_uv[p, 1])
-            node_box[k, 0], node_box[k, 1], node_box[k, 2], node_box[k, 3] = u0, u1, v0, v1
-            if b - a <= PIXEL_LEAF or node_depth[k] >= PIXEL_TREE_DEPTH or (u0 == u1 and v0 == v1):
-                continue
-            cap, node_box, node_range, node_child, node_depth = _room_for(n + 4, cap, node_box, node_range,
-                                                                          node_child, node_depth)
-            um = 0.5 * (u0 + u1)
-            vm = 0.5 * (v0 + v1)
-            counts = np.zeros(4, np.int64)
-            for q in range(a, b):
-                p = order[q]
-                counts[(1 if pix_uv[p, 0] >= um else 0) + (2 if pix_uv[p, 1] >= vm else 0)] += 1
-            starts = np.empty(5, np.int64)
-            starts[0] = a
-            for j in range(4):
-                starts[j + 1] = starts[j] + counts[j]
-            fill = starts[:4].copy()
-            for q in range(a, b):
-                p = order[q]
-                j = (1 if pix_uv[p, 0] >= um else 0) + (2 if pix_uv[p, 1] >= vm else 0)
-                scratch[fill[j]] = p
-                fill[j] += 1
-            for q in range(a, b):
-                order[q] = scratch[q]
-            node_child[k] = n
-            for j in range(4):
-                node_range[n + j, 0] = starts[j]
-                node_range[n + j, 1] = starts[j + 1]
-                node_depth[n + j] = node_depth[k] + 1
-                node_child[n + j] = -1
-                if sp >= work.shape[0]:
-                    work = np.concatenate((work, np.empty_like(work)))
-                work[sp] = n + j
-                sp += 1
-            n += 4
-    return order, node_box[:n].copy(), node_range[:n].copy(), node_child[:n].copy(), cell_root
-
-
-@njit(cache=True)
-def _grown_rows(a, cap):
-    """``a`` (R, C) with room for ``cap`` rows."""
-    out = np.empty((cap, a.shape[1]), a.dtype)
-    out[:a.shape[0]] = a
-    return out
-
-
-@njit(cache=True)
-def _grown(a, cap, fill):
-    """``a`` (R,) with room for ``cap`` entries, the new ones ``fill``."""
-    out = np.full(cap, fill, a.dtype)
-    out[:a.shape[0]] = a
-    return out
+        pix_start[c] = sub_start[sub_base[c]]
+    pix_start[n_cells] = sub_start[total]
+    return pix_start, pix_list, cell_sub, sub_base, sub_start

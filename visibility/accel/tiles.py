@@ -27,7 +27,7 @@ Numeric assumptions, stated once (the face regions' own are in ``frustum``):
 - ``views.RECT_PAD_PX``: the view's rectangle reaches this far beyond the outermost pixel rays, so that
   every box padding fits inside it.
 
-A view's pixels (the pinhole rectangle, or a scattered view's cells and pixel trees) are ``views``'. The
+A view's pixels (the pinhole rectangle, or a scattered view's cells and sub-cells) are ``views``'. The
 four loops stay together in this file, a little over 600 lines, because they share every helper and are
 meant to be read side by side (see "the other methods, same loops" below).
 """
@@ -43,7 +43,7 @@ from calib.rays import cam_to_world, normalized_to_ray, pixel_to_normalized
 
 from ..kernels.methods import DEFAULT_METHOD, dtype_of, method_code, method_hit
 from ..kernels.mt import intersect
-from .binning import PIXEL_TREE_DEPTH, bin_faces
+from .binning import bin_faces, sub_index
 from .frustum import cull_faces, face_regions, pretest
 from .views import pinhole_rect, scattered_pixels
 
@@ -288,11 +288,12 @@ def _write_cell_rays(pix_list, p0, npix, bt, bf, bu, bv, dfac, out_f, out_t, out
 
 @njit(cache=True, parallel=True)
 def cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, cell_start, cell_items, pix_start, pix_list,
-                         cell_root, node_box, node_range, node_child, cell_uv, cell_xy, cell_dcam, cell_zview,
+                         x0, y0, cell, nx, cell_sub, sub_base, sub_start, cell_uv, cell_xy, cell_dcam, cell_zview,
                          cell_dfac, from_dirs, R, cull_back, out_f, out_t, out_depth, out_bary):
     """Scattered views: cells on the view's undistorted plane, each with its own pixels; a face is tested at
-    the cell's pixels whose undistorted coordinates lie in its box, found through the cell's pixel tree
-    (``binning.pixel_trees``).
+    the cell's pixels whose undistorted coordinates lie in its box, read row by row from the sub-cells the
+    box meets (``binning.sort_pixels_into_cells``: the grid's origin ``x0, y0``, ``cell`` and ``nx``, and
+    the cells' sub-cells).
 
     ``cell_uv`` (G, 2) holds each pixel's undistorted pixel coordinates on the view's plane, in cell order
     (``pix_list`` gives each one's image index); its ray is made by ``cell_ray`` with the camera's
@@ -307,7 +308,6 @@ def cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, cell_star
         bt, bf, bu, bv, rd = _hit_buffers(max_pix)
         dfac = np.empty(max_pix)
         lst = np.empty(max_list, np.int32)
-        stack = np.empty(4 * PIXEL_TREE_DEPTH + 4, np.int64)
         for c in range(chunk * CELLS_PER_CHUNK, min(n_cells, (chunk + 1) * CELLS_PER_CHUNK)):
             s0 = cell_start[c]
             s1 = cell_start[c + 1]
@@ -320,6 +320,11 @@ def cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, cell_star
                 wx, wy, wz, zv, df = cell_ray(p0 + q, cell_xy, cell_dcam, cell_zview, cell_dfac, R, from_dirs)
                 _start_pixel(q, wx, wy, wz, zv, rd, bt, bf)
                 dfac[q] = df
+            ns = cell_sub[c]
+            sub = cell / ns
+            si_first = (c % nx) * ns
+            sj_first = (c // nx) * ns
+            base = sub_base[c]
             n = _sort_by_zmin(cell_items, s0, s1, zmin, lst)
             for k in range(n):
                 m = lst[k]
@@ -327,20 +332,13 @@ def cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, cell_star
                 zf = zmin[m] * (1.0 - EARLY_OUT_REL)
                 ax, ay, az, bx, by, bz, cx_, cy_, cz_ = _face_vertices(verts, ox, oy, oz, faces, f)
                 u0, u1, v0, v1 = box[m, 0], box[m, 1], box[m, 2], box[m, 3]
-                sp = 1
-                stack[0] = cell_root[c]
-                while sp > 0:
-                    sp -= 1
-                    nd = stack[sp]
-                    if node_box[nd, 1] < u0 or node_box[nd, 0] > u1 or node_box[nd, 3] < v0 or node_box[nd, 2] > v1:
-                        continue
-                    ch = node_child[nd]
-                    if ch >= 0:
-                        for j4 in range(4):
-                            stack[sp] = ch + j4
-                            sp += 1
-                        continue
-                    for q in range(node_range[nd, 0] - p0, node_range[nd, 1] - p0):
+                i0 = sub_index(u0, x0, sub, si_first, ns)
+                i1 = sub_index(u1, x0, sub, si_first, ns)
+                j0 = sub_index(v0, y0, sub, sj_first, ns)
+                j1 = sub_index(v1, y0, sub, sj_first, ns)
+                for sj in range(j0, j1 + 1):
+                    row = base + sj * ns
+                    for q in range(sub_start[row + i0] - p0, sub_start[row + i1 + 1] - p0):
                         x = cell_uv[p0 + q, 0]
                         y = cell_uv[p0 + q, 1]
                         if x < u0 or x > u1 or y < v0 or y > v1:
@@ -618,7 +616,8 @@ def cast_camera(verts, faces, face_ok, R, K, width, height, xy=None, valid=None,
             with parallel_chunksize(1):  # chunks of consecutive cells, handed out one at a time
                 if default:
                     cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, start, cell_items, pstart,
-                                         plist, sp.cell_root, sp.node_box, sp.node_range, sp.node_child, sp.cell_uv,
+                                         plist, sp.x0, sp.y0, sp.cell, sp.nx, sp.cell_sub, sp.sub_base, sp.sub_start,
+                                         sp.cell_uv,
                                          *ray_sources(sp), R if camera_R is None else camera_R, cull_back,
                                          out_f, out_t, out_depth, out_bary)
                 else:

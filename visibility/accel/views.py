@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .binning import pixel_trees, sort_pixels_into_cells
+from .binning import sort_pixels_into_cells
 
 RECT_PAD_PX = 0.5
 #: Pixels per cell of a scattered view, on average over its undistorted extent (16 and 8 were slower:
@@ -44,11 +44,12 @@ class ScatteredPixels:
     nx, ny : int
     pix_start : (nx*ny + 1,) int64
     pix_list : (G,) int64
-        The good pixels of each cell (CSR, ``binning.sort_pixels_into_cells``).
-    cell_root, node_box, node_range, node_child :
-        Each cell's pixels as a quadtree (``binning.pixel_trees``), ``pix_list`` in its order.
+        The good pixels of each cell, sub-cell after sub-cell (CSR, ``binning.sort_pixels_into_cells``).
+    cell_sub, sub_base, sub_start :
+        Each cell's sub-cells per side, its first sub-cell, and each sub-cell's first position in
+        ``pix_list`` (``binning.sort_pixels_into_cells``).
     cell_uv, cell_xy : (G, 2) float64
-        ``pix_uv`` and ``xy`` of those pixels, in the same (cell, tree) order.
+        ``pix_uv`` and ``xy`` of those pixels, in the same (cell, sub-cell) order.
     cell_dcam : (G, 3) float64 or None
         For a view of a camera whose rays are unit directions (``scattered_directions``): each pixel's
         camera-frame direction, in cell order; its rays are made from it rather than from ``cell_xy``.
@@ -72,10 +73,9 @@ class ScatteredPixels:
     ny: int
     pix_start: np.ndarray
     pix_list: np.ndarray
-    cell_root: np.ndarray
-    node_box: np.ndarray
-    node_range: np.ndarray
-    node_child: np.ndarray
+    cell_sub: np.ndarray
+    sub_base: np.ndarray
+    sub_start: np.ndarray
     cell_uv: np.ndarray
     cell_xy: np.ndarray
     cell_dcam: np.ndarray | None = None
@@ -103,8 +103,8 @@ def scattered_pixels(xy, valid, K) -> ScatteredPixels:
     good &= np.all(np.isfinite(pix_uv), axis=1)
     if not good.any():
         return ScatteredPixels(xy, pix_uv, good, np.zeros(4), 0.0, 0.0, 1.0, 1, 1, np.zeros(2, np.int64),
-                               np.zeros(0, np.int64), np.zeros(1, np.int64), np.zeros((1, 4)), np.zeros((1, 2), np.int64),
-                               np.full(1, -1, np.int64), np.zeros((0, 2)), np.zeros((0, 2)), K=np.asarray(K, dtype=np.float64))
+                               np.zeros(0, np.int64), np.ones(1, np.int64), np.zeros(1, np.int64), np.zeros(2, np.int64),
+                               np.zeros((0, 2)), np.zeros((0, 2)), K=np.asarray(K, dtype=np.float64))
     lo = pix_uv[good].min(axis=0)
     hi = pix_uv[good].max(axis=0)
     rect = np.array([lo[0] - RECT_PAD_PX, hi[0] + RECT_PAD_PX, lo[1] - RECT_PAD_PX, hi[1] + RECT_PAD_PX])
@@ -114,10 +114,9 @@ def scattered_pixels(xy, valid, K) -> ScatteredPixels:
     nx = int(np.floor((hi[0] - lo[0]) / cell)) + 1
     ny = int(np.floor((hi[1] - lo[1]) / cell)) + 1
     x0, y0 = float(lo[0]), float(lo[1])
-    pix_start, pix_list = sort_pixels_into_cells(pix_uv, good, x0, y0, cell, nx, ny)
-    pix_list, node_box, node_range, node_child, cell_root = pixel_trees(pix_uv, pix_start, pix_list)
-    return ScatteredPixels(xy, pix_uv, good, rect, x0, y0, cell, nx, ny, pix_start, pix_list, cell_root, node_box,
-                           node_range, node_child, np.ascontiguousarray(pix_uv[pix_list]),
+    pix_start, pix_list, cell_sub, sub_base, sub_start = sort_pixels_into_cells(pix_uv, good, x0, y0, cell, nx, ny)
+    return ScatteredPixels(xy, pix_uv, good, rect, x0, y0, cell, nx, ny, pix_start, pix_list, cell_sub, sub_base,
+                           sub_start, np.ascontiguousarray(pix_uv[pix_list]),
                            np.ascontiguousarray(xy[pix_list]), K=np.asarray(K, dtype=np.float64))
 
 
