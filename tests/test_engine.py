@@ -360,3 +360,21 @@ def test_subcells_hold_their_pixels_and_every_box_finds_its_pixels(seed, n, crow
         mine = sp.pix_list[sp.pix_start[c]:sp.pix_start[c + 1]]
         inside = {int(p) for p in mine if u0 <= uv[p, 0] <= u1 and v0 <= uv[p, 1] <= v1}
         assert inside <= seen
+
+
+@settings(max_examples=80, deadline=None)
+@given(zmin=st.lists(st.sampled_from([0.0, 0.5, 1.0, 2.0, 1e-300, 3.0]) | st.floats(0.0, 1e6), min_size=0,
+                     max_size=3 * tiles.SORT_INSERTION_MAX),
+       seed=st.integers(0, 2**31 - 1))
+def test_cell_sort_is_nearest_first_on_both_sides_of_the_insertion_limit(zmin, seed):
+    """``_sort_by_zmin`` lists a cell's faces as a permutation, by ascending depth bound, whether it takes
+    the insertion sort (short lists) or the heapsort (long ones)."""
+    zmin = np.asarray(zmin, dtype=np.float64)
+    n = len(zmin)
+    rng = np.random.default_rng(seed)
+    cell_faces = np.concatenate([np.full(3, -7), rng.permutation(n), np.full(2, -7)]).astype(np.int32)
+    lst = np.full(n + 1, -1, np.int32)
+    got = tiles._sort_by_zmin(cell_faces, 3, 3 + n, zmin, lst)
+    assert got == n
+    assert sorted(lst[:n].tolist()) == list(range(n))
+    assert np.all(np.diff(zmin[lst[:n]]) >= 0.0)

@@ -66,8 +66,19 @@ def _zero_area(vertices, faces):
     Any face with a non-zero cross product can be hit, and M-T decides thin ones by its own test; these
     cannot, so the engine skips them and counts them.
     """
-    out = np.empty(faces.shape[0], np.bool_)
-    for f in prange(faces.shape[0]):
+    F = faces.shape[0]
+    out = np.empty(F, np.bool_)
+    n_parts = 16
+    per = (F + n_parts - 1) // n_parts
+    for part in prange(n_parts):
+        lo = min(F, np.int64(part) * per)  # each part a call, its index signed (see frustum.PARTS_PER_THREAD)
+        _zero_area_range(lo, min(F, lo + per), vertices, faces, out)
+    return out
+
+
+@njit(cache=True)
+def _zero_area_range(lo, hi, vertices, faces, out):
+    for f in range(lo, hi):
         a = vertices[faces[f, 0]]
         b = vertices[faces[f, 1]]
         c = vertices[faces[f, 2]]
@@ -77,7 +88,6 @@ def _zero_area(vertices, faces):
         ny = e1z * e2x - e1x * e2z
         nz = e1x * e2y - e1y * e2x
         out[f] = nx == 0.0 and ny == 0.0 and nz == 0.0
-    return out
 
 
 def _used_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:

@@ -58,13 +58,11 @@ def _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
                             y0 + j * cell - s, y0 + (j + 1) * cell + s)
 
 
-@njit(cache=True, parallel=True)
-def _bin(box, keep, lines, x0, y0, cell, nx, ny, n_parts):
+@njit(cache=True)
+def _bin_count(lo, hi, box, keep, lines, x0, y0, cell, nx, ny, per, counts):
+    """Parts ``lo`` to ``hi``: how many faces of each part each cell keeps."""
     M = box.shape[0]
-    n_cells = nx * ny
-    counts = np.zeros((n_parts, n_cells), np.int64)
-    per = (M + n_parts - 1) // n_parts
-    for part in prange(n_parts):
+    for part in range(lo, hi):
         for m in range(part * per, min(M, (part + 1) * per)):
             if not keep[m]:
                 continue
@@ -73,7 +71,12 @@ def _bin(box, keep, lines, x0, y0, cell, nx, ny, n_parts):
                 for i in range(i0, i1 + 1):
                     if _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
                         counts[part, j * nx + i] += 1
-    # cell c's list: part 0's faces, then part 1's, ...
+
+
+@njit(cache=True)
+def _bin_offsets(counts):
+    """Cell c's list: part 0's faces, then part 1's, ...: the cells' starts, and where each part writes."""
+    n_parts, n_cells = counts.shape
     start = np.zeros(n_cells + 1, np.int64)
     offset = np.empty((n_parts, n_cells), np.int64)
     total = 0
@@ -83,8 +86,14 @@ def _bin(box, keep, lines, x0, y0, cell, nx, ny, n_parts):
             offset[part, c] = total
             total += counts[part, c]
     start[n_cells] = total
-    items = np.empty(total, np.int32)
-    for part in prange(n_parts):
+    return start, offset
+
+
+@njit(cache=True)
+def _bin_fill(lo, hi, box, keep, lines, x0, y0, cell, nx, ny, per, offset, items):
+    """Parts ``lo`` to ``hi``: each kept face into its cells' lists, at its part's offsets."""
+    M = box.shape[0]
+    for part in range(lo, hi):
         for m in range(part * per, min(M, (part + 1) * per)):
             if not keep[m]:
                 continue
@@ -95,6 +104,22 @@ def _bin(box, keep, lines, x0, y0, cell, nx, ny, n_parts):
                         c = j * nx + i
                         items[offset[part, c]] = m
                         offset[part, c] += 1
+
+
+@njit(cache=True, parallel=True)
+def _bin(box, keep, lines, x0, y0, cell, nx, ny, n_parts):
+    # each part a call of a plain kernel, its index signed (see frustum.PARTS_PER_THREAD)
+    M = box.shape[0]
+    per = (M + n_parts - 1) // n_parts
+    counts = np.zeros((n_parts, nx * ny), np.int64)
+    for part in prange(n_parts):
+        p = np.int64(part)
+        _bin_count(p, p + 1, box, keep, lines, x0, y0, cell, nx, ny, per, counts)
+    start, offset = _bin_offsets(counts)
+    items = np.empty(start[-1], np.int32)
+    for part in prange(n_parts):
+        p = np.int64(part)
+        _bin_fill(p, p + 1, box, keep, lines, x0, y0, cell, nx, ny, per, offset, items)
     return start, items
 
 

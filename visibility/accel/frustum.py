@@ -59,11 +59,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import get_num_threads, njit, prange
 
 from ..kernels.floats import EPS64
 
 
+#: The light loops here (face regions, outcodes, culling) are ``prange`` loops over this many parts per
+#: thread, each part a plain kernel over its range: numba's parallel transform compiles a parfor's body
+#: twice over (the function and its gufunc), and a body of one call keeps that cheap (the first run
+#: compiled face_regions in 11 s as one prange body). The part index is made signed (it is unsigned in the
+#: gufunc), so that the kernel has one signature.
+PARTS_PER_THREAD = 4
 FRONT_REL = 1e-6
 LINE_ERR = 256.0 * EPS64
 EDGE_PRETEST_PX = 1e-4
@@ -170,7 +176,6 @@ def _candidate(c, lines, m, u0, u1, v0, v1):
     return True, wx / ww, wy / ww
 
 
-@njit(cache=True, parallel=True)
 def face_regions(vertices, origin, faces, candidates, face_ok, R, fx, skew, cx, fy, cy, rect, cull_back,
                  pixel_grid=False):
     """Per candidate face of one planar view: its box, depth bound, edge lines and whether it is in view.
@@ -216,6 +221,29 @@ def face_regions(vertices, origin, faces, candidates, face_ok, R, fx, skew, cx, 
     zmin = np.zeros(M)
     keep = np.zeros(M, np.bool_)
     lines = np.zeros((M, LINE_WORDS))
+    _face_regions_parts(PARTS_PER_THREAD * get_num_threads(), vertices,
+                        np.ascontiguousarray(origin, dtype=np.float64), faces, candidates, face_ok,
+                        np.ascontiguousarray(R, dtype=np.float64), float(fx), float(skew), float(cx), float(fy),
+                        float(cy), np.ascontiguousarray(rect, dtype=np.float64), bool(cull_back), bool(pixel_grid),
+                        box, zmin, keep, lines)
+    return box, zmin, keep, lines
+
+
+@njit(cache=True, parallel=True)
+def _face_regions_parts(n_parts, vertices, origin, faces, candidates, face_ok, R, fx, skew, cx, fy, cy, rect,
+                        cull_back, pixel_grid, box, zmin, keep, lines):
+    M = candidates.shape[0]
+    per = (M + n_parts - 1) // n_parts
+    for part in prange(n_parts):
+        lo = min(M, np.int64(part) * per)  # signed: one signature for the part's kernel (see PARTS_PER_THREAD)
+        _face_regions_range(lo, min(M, lo + per), vertices, origin, faces, candidates, face_ok, R, fx, skew, cx,
+                            fy, cy, rect, cull_back, pixel_grid, box, zmin, keep, lines)
+
+
+@njit(cache=True)
+def _face_regions_range(lo, hi, vertices, origin, faces, candidates, face_ok, R, fx, skew, cx, fy, cy, rect,
+                        cull_back, pixel_grid, box, zmin, keep, lines):
+    """``face_regions`` for candidates ``lo`` to ``hi``, into its outputs."""
     u0, u1, v0, v1 = rect[0], rect[1], rect[2], rect[3]
     umax = max(abs(u0), abs(u1), abs(v0), abs(v1))
     pad = BOX_PAD_PX + BOX_PAD_REL * umax
@@ -230,14 +258,14 @@ def face_regions(vertices, origin, faces, candidates, face_ok, R, fx, skew, cx, 
             reach = max(reach, abs(xx) + abs(yy) + 1.0)
     ox, oy, oz = origin[0], origin[1], origin[2]
     kt = (1.0 / fx, 1.0 / fy, skew / (fx * fy), cy / fy, (skew * cy - cx * fy) / (fx * fy))
-    for m in prange(M):
+    for m in range(lo, hi):
         lines[m, 3] = -1.0
         f = candidates[m]
         if not face_ok[f]:
             continue
-        X0, Y0, Z0, a0 = _vertex(vertices, faces[f, 0], ox, oy, oz, R)
-        X1, Y1, Z1, a1 = _vertex(vertices, faces[f, 1], ox, oy, oz, R)
-        X2, Y2, Z2, a2 = _vertex(vertices, faces[f, 2], ox, oy, oz, R)
+        X0, Y0, Z0, a0 = _vertex(vertices, np.int64(faces[f, 0]), ox, oy, oz, R)
+        X1, Y1, Z1, a1 = _vertex(vertices, np.int64(faces[f, 1]), ox, oy, oz, R)
+        X2, Y2, Z2, a2 = _vertex(vertices, np.int64(faces[f, 2]), ox, oy, oz, R)
         if not math.isfinite(a0 + a1 + a2):
             continue
         if Z0 < -ZMIN_EPS * a0 and Z1 < -ZMIN_EPS * a1 and Z2 < -ZMIN_EPS * a2:
@@ -347,7 +375,6 @@ def face_regions(vertices, origin, faces, candidates, face_ok, R, fx, skew, cx, 
         box[m, 3] = min(bv1 + pad, v1)
         zmin[m] = max(zlo, zv, 0.0)  # both are lower bounds
         keep[m] = True
-    return box, zmin, keep, lines
 
 
 @njit(cache=True, inline="always")
@@ -380,13 +407,22 @@ def rect_outside(lines, m, x0, x1, y0, y1):
 
 # ------------------------------------------------------------------------------ culling by outcodes
 @njit(cache=True, parallel=True)
-def _vertex_outcodes(vertices, origin, R, planes):
+def _vertex_outcodes(vertices, origin, R, planes, n_parts):
     """Per vertex, a bit per frustum plane it lies wholly outside of (beyond its rounding), and bit 4 when
     it lies behind the camera plane."""
     V = vertices.shape[0]
     codes = np.zeros(V, np.uint8)
+    per = (V + n_parts - 1) // n_parts
+    for part in prange(n_parts):
+        lo = min(V, np.int64(part) * per)
+        _outcodes_range(lo, min(V, lo + per), vertices, origin, R, planes, codes)
+    return codes
+
+
+@njit(cache=True)
+def _outcodes_range(lo, hi, vertices, origin, R, planes, codes):
     ox, oy, oz = origin[0], origin[1], origin[2]
-    for i in prange(V):
+    for i in range(lo, hi):
         X, Y, Z, a = _vertex(vertices, i, ox, oy, oz, R)
         code = 0
         for k in range(4):
@@ -398,7 +434,6 @@ def _vertex_outcodes(vertices, origin, R, planes):
         if not math.isfinite(a):
             code = 0
         codes[i] = code
-    return codes
 
 
 @njit(cache=True, parallel=True)
@@ -406,23 +441,32 @@ def _faces_not_culled(faces, face_ok, codes, n_parts):
     F = faces.shape[0]
     per = (F + n_parts - 1) // n_parts
     counts = np.zeros(n_parts, np.int64)
+    none = np.empty(0, np.int32)
     for part in prange(n_parts):
-        n = 0
-        for f in range(part * per, min(F, (part + 1) * per)):
-            if face_ok[f] and (codes[faces[f, 0]] & codes[faces[f, 1]] & codes[faces[f, 2]]) == 0:
-                n += 1
-        counts[part] = n
+        p = np.int64(part)
+        counts[p] = _not_culled(p * per, min(F, (p + 1) * per), faces, face_ok, codes, none, 0)
     offsets = np.zeros(n_parts + 1, np.int64)
     for part in range(n_parts):
         offsets[part + 1] = offsets[part] + counts[part]
     out = np.empty(offsets[n_parts], np.int32)
     for part in prange(n_parts):
-        n = offsets[part]
-        for f in range(part * per, min(F, (part + 1) * per)):
-            if face_ok[f] and (codes[faces[f, 0]] & codes[faces[f, 1]] & codes[faces[f, 2]]) == 0:
-                out[n] = f
-                n += 1
+        p = np.int64(part)
+        _not_culled(p * per, min(F, (p + 1) * per), faces, face_ok, codes, out, offsets[p])
     return out
+
+
+@njit(cache=True)
+def _not_culled(lo, hi, faces, face_ok, codes, out, n0):
+    """How many of faces ``lo`` to ``hi`` culling keeps; written from ``out[n0]`` on unless ``out`` is
+    empty (the counting pass)."""
+    write = out.shape[0] > 0
+    n = n0
+    for f in range(lo, hi):
+        if face_ok[f] and (codes[faces[f, 0]] & codes[faces[f, 1]] & codes[faces[f, 2]]) == 0:
+            if write:
+                out[n] = f
+            n += 1
+    return n - n0
 
 
 def frustum_planes(fx, skew, cx, fy, cy, rect):
@@ -444,5 +488,6 @@ def cull_faces(vertices, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect, 
         Ascending face ids.
     """
     codes = _vertex_outcodes(vertices, np.ascontiguousarray(origin, dtype=np.float64),
-                             np.ascontiguousarray(R, dtype=np.float64), frustum_planes(fx, skew, cx, fy, cy, rect))
+                             np.ascontiguousarray(R, dtype=np.float64), frustum_planes(fx, skew, cx, fy, cy, rect),
+                             n_parts)
     return _faces_not_culled(faces, face_ok, codes, n_parts)
