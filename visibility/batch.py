@@ -54,7 +54,7 @@ import numpy as np
 from . import outputs, overlay
 from .across import across_views, write_across_views
 from .outputs import DEPTH_SCALE_DEFAULT
-from .kernels.methods import BACKFACE_MODES, METHODS, PRECISIONS
+from .kernels.methods import BACKFACE_MODES, DEFAULT_METHOD, METHODS, PRECISIONS
 from .mesh import Mesh, load_mesh
 from .scene import Scene
 
@@ -468,8 +468,9 @@ def _run_views(scene: Scene, mesh_sha: str, todo: list[View], out_dir: Path, opt
 
 def _run_local(scene: Scene, todo: list[View], out_dir: Path, opts: BatchOptions, bar, take) -> None:
     """The views in this process, written on a ``ViewWriter``; at the first kernel compile (a cold numba
-    cache) the progress output says so, once (``visibility.warmup``)."""
-    from .warmup import CompileNotice
+    cache) the progress output says so, once, and the first view's compile is split over two processes
+    (``visibility.warmup``)."""
+    from .warmup import CompileNotice, compile_first_view
 
     cast = opts.cast
 
@@ -480,6 +481,9 @@ def _run_local(scene: Scene, todo: list[View], out_dir: Path, opts: BatchOptions
     writer = ViewWriter()
     try:
         with CompileNotice(say):
+            if todo and cast.method in (None, DEFAULT_METHOD) and cast.precision in (None, "float64"):
+                camera = todo[0].camera
+                compile_first_view("pinhole" if camera.rays_on_plane and not camera.has_distortion else "scattered")
             for v in todo:
                 take(v, process_view(scene, v, out_dir, cast, writer))
     except BaseException:

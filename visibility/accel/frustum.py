@@ -313,9 +313,9 @@ def _face_regions_range(lo, hi, vertices, origin, faces, candidates, face_ok, R,
             keep[m] = True
             continue
         sgn = 1.0 if det > 0.0 else -1.0
-        ok = _set_line(lines, m, 0, l12x, l12y, l12z, sgn, LINE_ERR * a1 * a2 * reach, kt, extra)
-        ok &= _set_line(lines, m, 1, l20x, l20y, l20z, sgn, LINE_ERR * a2 * a0 * reach, kt, extra)
-        ok &= _set_line(lines, m, 2, l01x, l01y, l01z, sgn, LINE_ERR * a0 * a1 * reach, kt, extra)
+        ok = _set_line(lines, m, np.int64(0), l12x, l12y, l12z, sgn, LINE_ERR * a1 * a2 * reach, kt, extra)
+        ok &= _set_line(lines, m, np.int64(1), l20x, l20y, l20z, sgn, LINE_ERR * a2 * a0 * reach, kt, extra)
+        ok &= _set_line(lines, m, np.int64(2), l01x, l01y, l01z, sgn, LINE_ERR * a0 * a1 * reach, kt, extra)
         if not ok:
             lines[m, 3] = -1.0
             continue
