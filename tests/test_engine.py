@@ -368,7 +368,7 @@ def test_subcells_hold_their_pixels_and_every_box_finds_its_pixels(seed, n, crow
        seed=st.integers(0, 2**31 - 1))
 def test_cell_sort_is_nearest_first_on_both_sides_of_the_insertion_limit(zmin, seed):
     """``_sort_by_zmin`` lists a cell's faces as a permutation, by ascending depth bound, whether it takes
-    the insertion sort (short lists) or the heapsort (long ones)."""
+    the insertion sort (short lists) or the argsort (long ones)."""
     zmin = np.asarray(zmin, dtype=np.float64)
     n = len(zmin)
     rng = np.random.default_rng(seed)

@@ -58,21 +58,13 @@ CELLS_PER_CHUNK = 16
 @njit(cache=True)
 def _sort_by_zmin(cell_faces, s0, s1, zmin, lst):
     """Copy the cell's faces into ``lst``, nearest first. Short lists (the common case) by insertion sort;
-    long ones (a dense mesh seen small puts thousands of faces in one tile) by heapsort, to stay
-    O(n log n) without allocating (numba's argsort allocated per cell, and compiling it cost 2-3 s of a
-    first run). The order among equal ``zmin`` does not matter: the closest-hit rule breaks ties by face
-    id."""
+    long ones (a dense mesh seen small puts thousands of faces in one tile) by argsort, to stay O(n log n).
+    The order among equal ``zmin`` does not matter: the closest-hit rule breaks ties by face id."""
     n = s1 - s0
     if n > SORT_INSERTION_MAX:
+        order = np.argsort(zmin[cell_faces[s0:s1]])
         for i in range(n):
-            lst[i] = cell_faces[s0 + i]
-        for root in range(n // 2 - 1, -1, -1):
-            _sift_down(lst, root, n, zmin)
-        for end in range(n - 1, 0, -1):
-            f = lst[0]
-            lst[0] = lst[end]
-            lst[end] = f
-            _sift_down(lst, 0, end, zmin)
+            lst[i] = cell_faces[s0 + order[i]]
         return n
     for i in range(n):
         f = cell_faces[s0 + i]
@@ -83,24 +75,6 @@ def _sort_by_zmin(cell_faces, s0, s1, zmin, lst):
             j -= 1
         lst[j + 1] = f
     return n
-
-
-@njit(cache=True, inline="always")
-def _sift_down(lst, root, end, zmin):
-    """Heapsort's step: move ``lst[root]`` down the max-heap ``lst[:end]`` (keyed by ``zmin``)."""
-    item = lst[root]
-    key = zmin[item]
-    while True:
-        child = 2 * root + 1
-        if child >= end:
-            break
-        if child + 1 < end and zmin[lst[child + 1]] > zmin[lst[child]]:
-            child += 1
-        if zmin[lst[child]] <= key:
-            break
-        lst[root] = lst[child]
-        root = child
-    lst[root] = item
 
 
 @njit(cache=True)
