@@ -133,11 +133,17 @@ def compile_first_view(kind: str) -> bool:
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[1])  # the helper imports this very copy of the package
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    helper = subprocess.Popen([sys.executable, "-c", f"from visibility.warmup import compile_loop; "
-                               f"compile_loop({kind!r})"], env=env, stdin=subprocess.DEVNULL,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        compile_setup(pixel_grid=kind == "pinhole")
+        helper = subprocess.Popen([sys.executable, "-c", f"from visibility.warmup import compile_loop; "
+                                   f"compile_loop({kind!r})"], env=env, stdin=subprocess.DEVNULL,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:
+        return False  # no helper: the view compiles everything here, as before
+    try:
+        try:
+            compile_setup(pixel_grid=kind == "pinhole")
+        except Exception:  # noqa: BLE001 - a speed-up only: the view compiles what it needs as usual
+            pass  # (tests/test_warmup.py calls compile_setup and compile_loop directly)
         try:
             helper.wait(timeout=HELPER_TIMEOUT_S)
         except subprocess.TimeoutExpired:
