@@ -4,7 +4,8 @@ Each run is a fresh ``visibility run`` process with ``NUMBA_CACHE_DIR`` pointing
 (the cold runs) or at the one the cold run filled (the warm run). Reported per run: seconds from the
 process start to the first view's ``done.json`` (its files are written before it), to the end, and whether
 the one-time compile message was printed; with ``--kernels``, the numba compile events of another cold
-run: which kernels compile, with which signature, and how long each takes.
+run: which kernels compile, with which signature, and how long each takes (in the run's own process: the
+first view's loop kernel, which ``visibility.warmup`` compiles in a helper process, is not among them).
 
     python scripts/bench_first_run.py [--kernels] [--json PATH]
 
