@@ -29,7 +29,7 @@ def _camera(kind):
 
 @pytest.mark.parametrize("kind", ["pinhole", "scattered"])
 def test_warm_up_gives_the_kernels_the_types_a_view_passes(kind):
-    warmup.compile_setup(pixel_grid=kind == "pinhole")
+    warmup.compile_setup()
     warmup.compile_loop(kind)
     kernels = (*SETUP_KERNELS, warmup._loop_kernel(kind))
     before = [tuple(k.signatures) for k in kernels]

@@ -470,7 +470,7 @@ def _run_local(scene: Scene, todo: list[View], out_dir: Path, opts: BatchOptions
     """The views in this process, written on a ``ViewWriter``; at the first kernel compile (a cold numba
     cache) the progress output says so, once, and the first view's compile is split over two processes
     (``visibility.warmup``)."""
-    from .warmup import CompileNotice, compile_first_view
+    from .warmup import CompileNotice, compile_first_view, loop_kind
 
     cast = opts.cast
 
@@ -482,8 +482,7 @@ def _run_local(scene: Scene, todo: list[View], out_dir: Path, opts: BatchOptions
     try:
         with CompileNotice(say):
             if todo and cast.method in (None, DEFAULT_METHOD) and cast.precision in (None, "float64"):
-                camera = todo[0].camera
-                compile_first_view("pinhole" if camera.rays_on_plane and not camera.has_distortion else "scattered")
+                compile_first_view(loop_kind(todo[0].camera))
             for v in todo:
                 take(v, process_view(scene, v, out_dir, cast, writer))
     except BaseException:

@@ -76,8 +76,9 @@ def _tiny_view():
     return verts, faces, np.ones(1, np.bool_), np.eye(3), np.zeros(3), (8.0, 0.0, 3.5, 8.0, 3.5)
 
 
-def compile_setup(pixel_grid: bool = True) -> None:
-    """Compile a view's set-up kernels (culling, face regions, binning) by running them on a tiny view."""
+def compile_setup() -> None:
+    """Compile a view's set-up kernels (culling, face regions, binning) by running them on a tiny view (one
+    signature serves pinhole and scattered views)."""
     from .accel.binning import bin_faces
     from .accel.frustum import cull_faces, face_regions
     from .accel.views import pinhole_rect
@@ -86,7 +87,7 @@ def compile_setup(pixel_grid: bool = True) -> None:
     rect = pinhole_rect(8, 8)
     cand = cull_faces(verts, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect)
     box, _, keep, lines = face_regions(verts, origin, faces, cand, face_ok, R, fx, skew, cx, fy, cy, rect, False,
-                                       pixel_grid)
+                                       True)
     bin_faces(box, keep, lines, -0.5, -0.5, 8.0, 1, 1)
 
 
@@ -108,6 +109,12 @@ def compile_loop(kind: str) -> None:
     tiles.cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, np.zeros(sp.nx * sp.ny + 1, np.int64),
                                items, sp.pix_start, sp.pix_list, sp.x0, sp.y0, sp.cell, sp.nx, sp.cell_sub,
                                sp.sub_base, sp.sub_start, sp.cell_uv, *tiles.ray_sources(sp), R, False, *outs)
+
+
+def loop_kind(camera) -> str:
+    """The tile loop a camera's view takes: "pinhole" (rays made from K on the fly), else "scattered" (a
+    distorted camera, or one whose rays are unit directions), as ``Scene.cast`` chooses."""
+    return "pinhole" if camera.rays_on_plane and not camera.has_distortion else "scattered"
 
 
 def _loop_kernel(kind: str):
@@ -141,7 +148,7 @@ def compile_first_view(kind: str) -> bool:
         return False  # no helper: the view compiles everything here, as before
     try:
         try:
-            compile_setup(pixel_grid=kind == "pinhole")
+            compile_setup()
         except Exception:  # noqa: BLE001 - a speed-up only: the view compiles what it needs as usual
             pass  # (tests/test_warmup.py calls compile_setup and compile_loop directly)
         try:

@@ -59,18 +59,17 @@ def _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
 
 
 @njit(cache=True)
-def _bin_count(lo, hi, box, keep, lines, x0, y0, cell, nx, ny, per, counts):
-    """Parts ``lo`` to ``hi``: how many faces of each part each cell keeps."""
+def _bin_count(part, box, keep, lines, x0, y0, cell, nx, ny, per, counts):
+    """How many faces of ``part`` (candidates ``part * per`` onwards) each cell keeps."""
     M = box.shape[0]
-    for part in range(lo, hi):
-        for m in range(part * per, min(M, (part + 1) * per)):
-            if not keep[m]:
-                continue
-            i0, i1, j0, j1 = _cell_range(box, m, x0, y0, cell, nx, ny)
-            for j in range(j0, j1 + 1):
-                for i in range(i0, i1 + 1):
-                    if _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
-                        counts[part, j * nx + i] += 1
+    for m in range(part * per, min(M, (part + 1) * per)):
+        if not keep[m]:
+            continue
+        i0, i1, j0, j1 = _cell_range(box, m, x0, y0, cell, nx, ny)
+        for j in range(j0, j1 + 1):
+            for i in range(i0, i1 + 1):
+                if _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
+                    counts[part, j * nx + i] += 1
 
 
 @njit(cache=True)
@@ -90,20 +89,19 @@ def _bin_offsets(counts):
 
 
 @njit(cache=True)
-def _bin_fill(lo, hi, box, keep, lines, x0, y0, cell, nx, ny, per, offset, items):
-    """Parts ``lo`` to ``hi``: each kept face into its cells' lists, at its part's offsets."""
+def _bin_fill(part, box, keep, lines, x0, y0, cell, nx, ny, per, offset, items):
+    """Each kept face of ``part`` into its cells' lists, at the part's offsets."""
     M = box.shape[0]
-    for part in range(lo, hi):
-        for m in range(part * per, min(M, (part + 1) * per)):
-            if not keep[m]:
-                continue
-            i0, i1, j0, j1 = _cell_range(box, m, x0, y0, cell, nx, ny)
-            for j in range(j0, j1 + 1):
-                for i in range(i0, i1 + 1):
-                    if _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
-                        c = j * nx + i
-                        items[offset[part, c]] = m
-                        offset[part, c] += 1
+    for m in range(part * per, min(M, (part + 1) * per)):
+        if not keep[m]:
+            continue
+        i0, i1, j0, j1 = _cell_range(box, m, x0, y0, cell, nx, ny)
+        for j in range(j0, j1 + 1):
+            for i in range(i0, i1 + 1):
+                if _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
+                    c = j * nx + i
+                    items[offset[part, c]] = m
+                    offset[part, c] += 1
 
 
 @njit(cache=True, parallel=True)
@@ -113,13 +111,11 @@ def _bin(box, keep, lines, x0, y0, cell, nx, ny, n_parts):
     per = (M + n_parts - 1) // n_parts
     counts = np.zeros((n_parts, nx * ny), np.int64)
     for part in prange(n_parts):
-        p = np.int64(part)
-        _bin_count(p, p + 1, box, keep, lines, x0, y0, cell, nx, ny, per, counts)
+        _bin_count(np.int64(part), box, keep, lines, x0, y0, cell, nx, ny, per, counts)
     start, offset = _bin_offsets(counts)
     items = np.empty(start[-1], np.int32)
     for part in prange(n_parts):
-        p = np.int64(part)
-        _bin_fill(p, p + 1, box, keep, lines, x0, y0, cell, nx, ny, per, offset, items)
+        _bin_fill(np.int64(part), box, keep, lines, x0, y0, cell, nx, ny, per, offset, items)
     return start, items
 
 
