@@ -364,17 +364,58 @@ def test_subcells_hold_their_pixels_and_every_box_finds_its_pixels(seed, n, crow
 
 @settings(max_examples=80, deadline=None)
 @given(zmin=st.lists(st.sampled_from([0.0, 0.5, 1.0, 2.0, 1e-300, 3.0]) | st.floats(0.0, 1e6), min_size=0,
-                     max_size=3 * tiles.SORT_INSERTION_MAX),
+                     max_size=2 * tiles.TILE_INSERTION_MAX),
        seed=st.integers(0, 2**31 - 1))
-def test_cell_sort_is_nearest_first_on_both_sides_of_the_insertion_limit(zmin, seed):
-    """``_sort_by_zmin`` lists a cell's faces as a permutation, by ascending depth bound, whether it takes
-    the insertion sort (short lists) or the argsort (long ones)."""
+def test_tile_sort_is_nearest_first_on_both_sides_of_the_insertion_limit(zmin, seed):
+    """``_sort_tile`` lists a tile's faces as a permutation, by ascending depth bound, with those bounds
+    beside them (the tile's early out reads them), whether it takes the insertion sort or the argsort."""
     zmin = np.asarray(zmin, dtype=np.float64)
     n = len(zmin)
     rng = np.random.default_rng(seed)
     cell_faces = np.concatenate([np.full(3, -7), rng.permutation(n), np.full(2, -7)]).astype(np.int32)
     lst = np.full(n + 1, -1, np.int32)
-    got = tiles._sort_by_zmin(cell_faces, 3, 3 + n, zmin, lst)
+    lst_zmin = np.full(n + 1, np.nan)
+    got = tiles._sort_tile(cell_faces, 3, 3 + n, zmin, lst, lst_zmin)
     assert got == n
     assert sorted(lst[:n].tolist()) == list(range(n))
     assert np.all(np.diff(zmin[lst[:n]]) >= 0.0)
+    assert np.array_equal(lst_zmin[:n], zmin[lst[:n]])
+
+
+@settings(max_examples=80, deadline=None)
+@given(zmin=st.lists(st.sampled_from([0.0, 0.5, 0.75, 1.0, 1.4999999999999998, 1.5, 2.0, 1e-300, 3.0])
+                     | st.floats(0.0, 1e6), min_size=0, max_size=3 * tiles.SORT_INSERTION_MAX),
+       seed=st.integers(0, 2**31 - 1))
+def test_scattered_cell_sort_is_by_depth_bucket_and_stable_on_both_sides_of_the_insertion_limit(zmin, seed):
+    """``_sort_by_bucket`` lists a cell's faces as a permutation, by ascending ``depth_bucket``, and in their
+    listed order within a bucket, whether it takes the insertion sort or the merge sort; ``depth_bucket`` is
+    non-decreasing in the depth and splits each octave into ``DEPTH_BUCKETS_PER_OCTAVE`` equal steps."""
+    zmin = np.asarray(zmin, dtype=np.float64)
+    n = len(zmin)
+    rng = np.random.default_rng(seed)
+    cell_faces = np.concatenate([np.full(3, -7), rng.permutation(n), np.full(2, -7)]).astype(np.int32)
+    lst = np.full(n + 1, -1, np.int32)
+    keys = np.empty(n + 1, np.int64)
+    got = tiles._sort_by_bucket(cell_faces, 3, 3 + n, zmin, lst, keys)
+    assert got == n
+    assert sorted(lst[:n].tolist()) == list(range(n))
+    bucket = np.array([tiles.depth_bucket(z) for z in zmin], dtype=np.int64)
+    b = bucket[lst[:n]]
+    assert np.all(np.diff(b) >= 0)
+    listed_at = np.argsort(cell_faces[3:3 + n])  # position of each face in the cell's list
+    for k in range(n - 1):
+        if b[k] == b[k + 1]:
+            assert listed_at[lst[k]] < listed_at[lst[k + 1]]
+    z = np.sort(zmin)
+    assert np.all(np.diff([tiles.depth_bucket(x) for x in z]) >= 0)
+
+
+def test_depth_bucket_steps():
+    """Buckets of 2^(e-1) <= z < 2^e: DEPTH_BUCKETS_PER_OCTAVE equal steps, exact at their edges."""
+    q = tiles.DEPTH_BUCKETS_PER_OCTAVE
+    assert q == 2
+    assert tiles.depth_bucket(1.0) == tiles.depth_bucket(1.4999999999999998)
+    assert tiles.depth_bucket(1.5) == tiles.depth_bucket(1.0) + 1
+    assert tiles.depth_bucket(2.0) == tiles.depth_bucket(1.0) + 2
+    assert tiles.depth_bucket(0.75) == tiles.depth_bucket(1.0) - 1
+    assert tiles.depth_bucket(0.0) == tiles.depth_bucket(-1.0) == tiles.depth_bucket(np.nan) < tiles.depth_bucket(1e-300)

@@ -211,7 +211,7 @@ def _cast_view(vertices, faces, face_ok, R, K, camera_R, width, height, origin, 
         rays = width * height
     else:
         rect = scattered.rect
-        rays = int(scattered.good.sum())
+        rays = scattered.n_good
     clock = tiles._Clock()
     # culling: by the BVH's records when there is a BVH (its work follows what is in view), else by the
     # vertices' outcodes (its work follows the mesh)

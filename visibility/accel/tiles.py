@@ -12,10 +12,13 @@ each pixel against its cell's faces with the engine's kernel.
   visits the pixels of its cells whose undistorted coordinates fall in its box. Conservative under any
   distortion, since every test is made where the edges are straight.
 
-In each cell the faces are taken nearest first (ascending depth bound): a face is skipped at a pixel once
-its depth bound lies beyond that pixel's current hit, and a pinhole tile stops once all its pixels are hit
-and the next face starts beyond the deepest of them (checked every ``TILE_FULL_CHECK`` faces; the deepest
-hit only decreases, so a stale value is conservative). Before M-T, a pixel is tested against the face's
+In each cell the faces are taken nearest first: a face is skipped at a pixel once its depth bound lies
+beyond that pixel's current hit, and a pinhole tile stops once all its pixels are hit and the next face
+starts beyond the deepest of them (checked every ``TILE_FULL_CHECK`` faces; the deepest hit only decreases,
+so a stale value is conservative). A pinhole tile sorts its faces by depth bound exactly (its stop needs
+it); a scattered cell by depth bucket only (``depth_bucket``), keeping binning's order within a bucket,
+which is faster there (``_sort_by_bucket``). The order changes the work, never the result: the closest-hit
+rule does not depend on it. Before M-T, a pixel is tested against the face's
 edge lines (``frustum.pretest``), which rejects only rays that lie outside by more than the lines' margins.
 
 Vertices reach the kernel as ``vertex - origin``, one float64 subtraction per coordinate, exactly as
@@ -34,6 +37,7 @@ meant to be read side by side (see "the other methods, same loops" below).
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -50,30 +54,89 @@ from .views import pinhole_rect, scattered_pixels
 TILE = 8
 EARLY_OUT_REL = 1e-12
 TILE_FULL_CHECK = 4
+#: Longest face lists sorted by insertion, in a scattered cell (``_sort_by_bucket``) and in a pinhole tile
+#: (``_sort_tile``); longer ones by argsort, to stay O(n log n).
 SORT_INSERTION_MAX = 48
+TILE_INSERTION_MAX = 256
 #: Consecutive cells a thread of the scattered loop takes at a time.
 CELLS_PER_CHUNK = 16
 
 
+#: Depth buckets per octave of a scattered cell's face order (``depth_bucket``). Faces in a bucket stay in
+#: binning's (the mesh's) order, which the loop runs faster than exact depth order: 2 per octave against
+#: the exact sort, one thread, the loop alone: panorama in the room 148 -> 133 ms, TUM-VI
+#: fisheye inside nefertiti 35 -> 31, the room's OpenCV-lens down view 93 -> 89, a dense close-up through
+#: that lens 269 -> 231, the bunny through it 61 -> 59 (4 per octave gave back half the panorama's gain, 1
+#: per octave cost the bunny 15 %).
+DEPTH_BUCKETS_PER_OCTAVE = 2
+_NO_DEPTH_BUCKET = -(1 << 40)
+
+
+@njit(cache=True, inline="always")
+def depth_bucket(z):
+    """The depth bucket of a depth bound ``z``: ``DEPTH_BUCKETS_PER_OCTAVE`` equal steps of each octave
+    [2^(e-1), 2^e), non-decreasing in ``z`` (exact: ``frexp`` splits the float). Bounds <= 0 (and NaN)
+    share the lowest bucket."""
+    if not (z > 0.0):
+        return _NO_DEPTH_BUCKET
+    mant, e = math.frexp(z)  # z = mant * 2^e, 0.5 <= mant < 1
+    return DEPTH_BUCKETS_PER_OCTAVE * e + int((mant - 0.5) * (2 * DEPTH_BUCKETS_PER_OCTAVE))
+
+
 @njit(cache=True)
-def _sort_by_zmin(cell_faces, s0, s1, zmin, lst):
-    """Copy the cell's faces into ``lst``, nearest first. Short lists (the common case) by insertion sort;
-    long ones (a dense mesh seen small puts thousands of faces in one tile) by argsort, to stay O(n log n).
-    The order among equal ``zmin`` does not matter: the closest-hit rule breaks ties by face id."""
+def _sort_by_bucket(cell_faces, s0, s1, zmin, lst, keys):
+    """Copy the cell's faces into ``lst`` by ascending ``depth_bucket`` of their depth bound, in their
+    listed order within a bucket (a stable sort: insertion for short lists, merge sort for long ones);
+    ``keys[:n]`` then holds their buckets. Returns n."""
     n = s1 - s0
     if n > SORT_INSERTION_MAX:
+        for i in range(n):
+            keys[i] = depth_bucket(zmin[cell_faces[s0 + i]])
+        order = np.argsort(keys[:n], kind="mergesort")
+        for i in range(n):
+            lst[i] = cell_faces[s0 + order[i]]
+        for i in range(n):
+            keys[i] = depth_bucket(zmin[lst[i]])
+        return n
+    for i in range(n):
+        f = cell_faces[s0 + i]
+        key = depth_bucket(zmin[f])
+        j = i - 1
+        while j >= 0 and keys[j] > key:
+            lst[j + 1] = lst[j]
+            keys[j + 1] = keys[j]
+            j -= 1
+        lst[j + 1] = f
+        keys[j + 1] = key
+    return n
+
+
+@njit(cache=True)
+def _sort_tile(cell_faces, s0, s1, zmin, lst, lst_zmin):
+    """A pinhole tile's faces into ``lst``, nearest first (ascending depth bound, exactly: its early outs
+    need it); ``lst_zmin[:n]`` then holds their depth bounds. Returns n.
+
+    Lists up to ``TILE_INSERTION_MAX`` by insertion on a local copy of the keys (against indirect loads and
+    an argsort beyond 48 faces, 5-8 % off the bunny's, the street's and the terrain's loops); longer ones
+    (a dense mesh seen small puts thousands of faces in a tile) by argsort, to stay O(n log n). The order
+    among equal depth bounds does not matter: the closest-hit rule breaks ties by face id."""
+    n = s1 - s0
+    if n > TILE_INSERTION_MAX:
         order = np.argsort(zmin[cell_faces[s0:s1]])
         for i in range(n):
             lst[i] = cell_faces[s0 + order[i]]
+            lst_zmin[i] = zmin[lst[i]]
         return n
     for i in range(n):
         f = cell_faces[s0 + i]
         key = zmin[f]
         j = i - 1
-        while j >= 0 and zmin[lst[j]] > key:
+        while j >= 0 and lst_zmin[j] > key:
             lst[j + 1] = lst[j]
+            lst_zmin[j + 1] = lst_zmin[j]
             j -= 1
         lst[j + 1] = f
+        lst_zmin[j + 1] = key
     return n
 
 
@@ -160,13 +223,14 @@ def _face_vertices(verts, ox, oy, oz, faces, f):
 
 
 @njit(cache=True, inline="always")
-def _tile_done(k, m, zmin, zmax_tile, bt, rd, tw, th):
-    """Tile-level early out: faces come nearest first, so once every pixel has a hit and candidate ``m``
-    starts beyond the deepest of them, no later face can be closer anywhere in the tile. Returns (done,
-    zmax_tile), the deepest hit refreshed every TILE_FULL_CHECK faces while some pixel has none."""
+def _tile_done(k, lst_zmin, zmax_tile, bt, rd, tw, th):
+    """Tile-level early out: faces come nearest first, so once every pixel has a hit and the ``k``-th face
+    starts beyond the deepest of them (its depth bound ``lst_zmin[k]``, ``_sort_tile``), no later face can be
+    closer anywhere in the tile. Returns (done, zmax_tile), the deepest hit refreshed every
+    TILE_FULL_CHECK faces while some pixel has none."""
     if k % TILE_FULL_CHECK == 0 and zmax_tile == np.inf:
         zmax_tile = _tile_zmax(bt, rd, tw, th)
-    return zmin[m] * (1.0 - EARLY_OUT_REL) > zmax_tile, zmax_tile
+    return lst_zmin[k] * (1.0 - EARLY_OUT_REL) > zmax_tile, zmax_tile
 
 
 @njit(cache=True, inline="always")
@@ -223,6 +287,7 @@ def cast_pinhole_tiles(verts, origin, faces, cand, box, zmin, lines, cell_start,
     for row in prange(ny):
         bt, bf, bu, bv, rd = _hit_buffers(TILE * TILE)
         lst = np.empty(max_list, np.int32)
+        lst_zmin = np.empty(max_list)
         ty = row * TILE
         th = min(TILE, height - ty)
         for col in range(nx):
@@ -239,11 +304,11 @@ def cast_pinhole_tiles(verts, origin, faces, cand, box, zmin, lines, cell_start,
                     x, y = pixel_to_normalized(float(tx + i), float(ty + j), fx, skew, cx, fy, cy)
                     _, _, cz, wx, wy, wz = normalized_to_ray(x, y, R)
                     _start_pixel(j * TILE + i, wx, wy, wz, cz, rd, bt, bf)
-            n = _sort_by_zmin(cell_items, s0, s1, zmin, lst)
+            n = _sort_tile(cell_items, s0, s1, zmin, lst, lst_zmin)
             zmax_tile = np.inf
             for k in range(n):
                 m = lst[k]
-                done, zmax_tile = _tile_done(k, m, zmin, zmax_tile, bt, rd, tw, th)
+                done, zmax_tile = _tile_done(k, lst_zmin, zmax_tile, bt, rd, tw, th)
                 if done:
                     break
                 i0, i1, j0, j1 = _pixel_range(box, m, tx, ty, tw, th)
@@ -308,6 +373,7 @@ def cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, cell_star
         bt, bf, bu, bv, rd = _hit_buffers(max_pix)
         dfac = np.empty(max_pix)
         lst = np.empty(max_list, np.int32)
+        keys = np.empty(max_list, np.int64)
         for c in range(chunk * CELLS_PER_CHUNK, min(n_cells, (chunk + 1) * CELLS_PER_CHUNK)):
             s0 = cell_start[c]
             s1 = cell_start[c + 1]
@@ -325,7 +391,7 @@ def cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, cell_star
             si_first = (c % nx) * ns
             sj_first = (c // nx) * ns
             base = sub_base[c]
-            n = _sort_by_zmin(cell_items, s0, s1, zmin, lst)
+            n = _sort_by_bucket(cell_items, s0, s1, zmin, lst, keys)
             for k in range(n):
                 m = lst[k]
                 f = cand[m]
@@ -385,6 +451,7 @@ def cast_pinhole_tiles_method(verts, verts_cam, faces, cand, box, zmin, lines, c
         bt, bf, bu, bv, rd = _hit_buffers(TILE * TILE)
         rf = np.empty((TILE * TILE, 6), verts.dtype)
         lst = np.empty(max_list, np.int32)
+        lst_zmin = np.empty(max_list)
         ty = row * TILE
         th = min(TILE, height - ty)
         for col in range(nx):
@@ -401,11 +468,11 @@ def cast_pinhole_tiles_method(verts, verts_cam, faces, cand, box, zmin, lines, c
                     x, y = pixel_to_normalized(float(tx + i), float(ty + j), fx, skew, cx, fy, cy)
                     _, _, cz, wx, wy, wz = normalized_to_ray(x, y, R)
                     _start_pixel_method(j * TILE + i, wx, wy, wz, x, y, cz, rd, rf, bt, bf)
-            n = _sort_by_zmin(cell_items, s0, s1, zmin, lst)
+            n = _sort_tile(cell_items, s0, s1, zmin, lst, lst_zmin)
             zmax_tile = np.inf
             for k in range(n):
                 m = lst[k]
-                done, zmax_tile = _tile_done(k, m, zmin, zmax_tile, bt, rd, tw, th)
+                done, zmax_tile = _tile_done(k, lst_zmin, zmax_tile, bt, rd, tw, th)
                 if done:
                     break
                 i0, i1, j0, j1 = _pixel_range(box, m, tx, ty, tw, th)
@@ -442,6 +509,7 @@ def cast_scattered_cells_method(verts, verts_cam, faces, cand, box, zmin, lines,
         bt, bf, bu, bv, rd = _hit_buffers(max_pix)
         rf = np.empty((max_pix, 6), verts.dtype)
         lst = np.empty(max_list, np.int32)
+        keys = np.empty(max_list, np.int64)
         for c in range(chunk * CELLS_PER_CHUNK, min(n_cells, (chunk + 1) * CELLS_PER_CHUNK)):
             s0 = cell_start[c]
             s1 = cell_start[c + 1]
@@ -454,7 +522,7 @@ def cast_scattered_cells_method(verts, verts_cam, faces, cand, box, zmin, lines,
                 x, y = cell_xy[p0 + q, 0], cell_xy[p0 + q, 1]
                 _, _, cz, wx, wy, wz = normalized_to_ray(x, y, R)
                 _start_pixel_method(q, wx, wy, wz, x, y, cz, rd, rf, bt, bf)
-            n = _sort_by_zmin(cell_items, s0, s1, zmin, lst)
+            n = _sort_by_bucket(cell_items, s0, s1, zmin, lst, keys)
             for k in range(n):
                 m = lst[k]
                 f = cand[m]
@@ -602,7 +670,7 @@ def cast_camera(verts, faces, face_ok, R, K, width, height, xy=None, valid=None,
         if sp.cell_dcam is not None and not default:
             raise ValueError(f"{method!r} in {precision} runs on pinhole and OpenCV cameras only; cameras of "
                              "other models take the engine's own kernel")
-        if sp.good.any():
+        if sp.n_good:
             rect = sp.rect
             cand = _candidates(verts, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect, candidates)
             clock.lap("cull")

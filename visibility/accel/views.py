@@ -9,6 +9,7 @@ so that every box padding fits inside it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -82,6 +83,11 @@ class ScatteredPixels:
     cell_zview: np.ndarray | None = None
     cell_dfac: np.ndarray | None = None
     K: np.ndarray | None = None
+
+    @cached_property
+    def n_good(self) -> int:
+        """How many pixels have a ray (kept: a 2-megapixel panorama's count costs a millisecond a view)."""
+        return int(self.good.sum())
 
     def cell_rects(self) -> np.ndarray:
         """(nx*ny, 4) float64: each cell's (u0, u1, v0, v1), row-major."""
