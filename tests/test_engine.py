@@ -418,4 +418,5 @@ def test_depth_bucket_steps():
     assert tiles.depth_bucket(1.5) == tiles.depth_bucket(1.0) + 1
     assert tiles.depth_bucket(2.0) == tiles.depth_bucket(1.0) + 2
     assert tiles.depth_bucket(0.75) == tiles.depth_bucket(1.0) - 1
-    assert tiles.depth_bucket(0.0) == tiles.depth_bucket(-1.0) == tiles.depth_bucket(np.nan) < tiles.depth_bucket(1e-300)
+    lowest = tiles.depth_bucket(0.0)
+    assert lowest == tiles.depth_bucket(-1.0) == tiles.depth_bucket(np.nan) < tiles.depth_bucket(1e-300)

@@ -144,3 +144,46 @@ def test_points_behind_a_wide_camera_are_seen(mesh_dir):
     # the same points pushed 1 cm beyond the surface along their rays are hidden by it
     hidden = surface + 0.01 * d
     assert not scene.visible_points(hidden, cam).any()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cube_views_culled_in_one_pass_equal_each_view_culled_alone(seed):
+    """``cull_faces_views`` gives every cube view the candidates ``cull_faces`` gives it alone (the same
+    outcodes, bit for bit), on triangles all around a camera, large ones crossing its planes and tiny ones,
+    at a georeferenced offset; and a panorama cast with it hits as ``cast_rays`` does."""
+    from visibility.accel import central, frustum
+
+    rng = np.random.default_rng(seed)
+    offset = np.array([4.5e5, 5.2e6, 120.0])
+    n = 3000
+    centres = rng.normal(size=(n, 3)) * rng.choice([0.3, 3.0, 30.0], size=(n, 1))
+    size = rng.choice([1e-3, 0.1, 1.0, 50.0], size=(n, 1, 1))
+    tri = centres[:, None, :] + rng.normal(size=(n, 3, 3)) * size
+    vertices = tri.reshape(-1, 3) + offset
+    faces = np.arange(3 * n, dtype=np.int32).reshape(n, 3)
+    face_ok = np.ones(n, bool)
+    face_ok[::17] = False
+    pano = Camera.equirectangular(96, 48)
+    cam = Camera(pano.K, pano.dist, pano.model, 96, 48).look_at(offset + [0.1, -0.2, 0.05],
+                                                                offset + [3.0, 1.0, 0.5])
+    dirs, valid = cam.rays_cam()
+    views = central.direction_views(dirs, valid, cam.max_angle, 96 / (2 * np.pi), True)
+    assert len(views) == 6
+    together = frustum.cull_faces_views(vertices, cam.center, faces, face_ok, cam.R,
+                                        [(R_face, sp.K, sp.rect) for _, R_face, sp in views])
+    for (name, R_face, sp), cand in zip(views, together):
+        K = sp.K
+        alone = frustum.cull_faces(vertices, cam.center, faces, face_ok, np.ascontiguousarray(R_face @ cam.R),
+                                   K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2], sp.rect)
+        assert np.array_equal(cand, alone), name
+        assert 0 < len(cand) < face_ok.sum()
+    scene = Scene((vertices, faces))
+    hits = scene.cast(cam)
+    assert hits.stats["culled_by"] == "outcodes"
+    o, d, ok = cam.pixel_rays()
+    ref = scene.cast_rays(o[ok], d[ok])
+    assert np.array_equal(hits.face_id.ravel()[ok], ref.face_id)
+    assert np.array_equal(hits.t.ravel()[ok], ref.t)
+    with pytest.raises(ValueError, match="signed permutations"):
+        frustum.cull_faces_views(vertices, cam.center, faces, face_ok, cam.R,
+                                 [(cam.R, views[0][2].K, views[0][2].rect)])

@@ -18,12 +18,14 @@ mesh). Methods other than the engine's own run in the tile loops only.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from ..kernels.methods import DEFAULT_METHOD
 from . import bvh_cull, camera_bvh, tiles
 from .views import pinhole_rect, scattered_directions, scattered_pixels
-from .frustum import cull_faces
+from .frustum import cull_faces, cull_faces_views
 
 PATHS = ("tiles", "bvh")
 #: The BVH path is taken when the faces left after culling exceed this many per pixel ray: the tile path
@@ -176,10 +178,18 @@ def cast_directions(vertices, faces, face_ok, R, width, height, origin, views, c
     outs = tiles.miss_outputs(width * height)
     per_view = []
     R = np.ascontiguousarray(R, dtype=np.float64)
-    for name, R_face, sp in views:
+    t0 = time.perf_counter()
+    # without a BVH, every view culls by the vertices' outcodes: all views in one pass over the mesh
+    if bvh is None and len(views) > 1:
+        culled = cull_faces_views(vertices, origin, faces, face_ok, R, [(Rf, sp.K, sp.rect) for _, Rf, sp in views])
+    else:
+        culled = [None] * len(views)
+    cull_s = (time.perf_counter() - t0) / max(len(views), 1)
+    for (name, R_face, sp), cand in zip(views, culled):
         R_view = np.ascontiguousarray(R_face @ R)
         _, st = _cast_view(vertices, faces, face_ok, R_view, sp.K, R, width, height, origin, sp, cull_back,
-                           DEFAULT_METHOD, "float64", bvh, build_bvh, path, outs)
+                           DEFAULT_METHOD, "float64", bvh, build_bvh, path, outs,
+                           candidates=cand, cull_s=cull_s if cand is not None else 0.0)
         st["view"] = name
         per_view.append(st)
         if bvh is None and st["path"].startswith("bvh"):
@@ -199,10 +209,12 @@ def cast_directions(vertices, faces, face_ok, R, width, height, origin, views, c
 
 
 def _cast_view(vertices, faces, face_ok, R, K, camera_R, width, height, origin, scattered, cull_back, method,
-               precision, bvh, build_bvh, path, outs):
+               precision, bvh, build_bvh, path, outs, candidates=None, cull_s=0.0):
     """One planar view: cull, choose the path, cast. ``R`` and ``K`` are the view's (its frustum and the
     plane its faces are binned on), ``camera_R`` the camera's (its rays); ``scattered`` None for a pinhole
-    view of ``width`` x ``height``. Writes into ``outs`` (or new arrays) and returns (outs, stats)."""
+    view of ``width`` x ``height``. ``candidates``: the view's outcode culling when the caller did it
+    (``cull_faces_views``, ``cull_s`` its share of that time). Writes into ``outs`` (or new arrays) and
+    returns (outs, stats)."""
     R = np.ascontiguousarray(R, dtype=np.float64)
     origin = np.ascontiguousarray(origin, dtype=np.float64)
     fx, skew, cx, fy, cy = (float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2]))
@@ -217,6 +229,9 @@ def _cast_view(vertices, faces, face_ok, R, K, camera_R, width, height, origin, 
     # vertices' outcodes (its work follows the mesh)
     if not rays:
         n_cull, cand, culled_by = 0, np.zeros(0, np.int32), "none"
+    elif candidates is not None:
+        cand = candidates
+        n_cull, culled_by = len(cand), "outcodes"
     elif bvh is not None:
         n_cull, cand, culled_by = bvh_cull.count_in_view(bvh, origin, R, K, rect), None, "bvh"
     else:
@@ -230,6 +245,7 @@ def _cast_view(vertices, faces, face_ok, R, K, camera_R, width, height, origin, 
     if chosen == "tiles" and cand is None:
         cand = bvh_cull.faces_in_view(bvh, origin, R, K, rect)
     clock.lap("cull")
+    clock.laps["cull"] += cull_s
     info = {"faces_after_cull": int(n_cull), "culled_by": culled_by, "rays": rays,
             "faces_per_ray": n_cull / max(rays, 1), "path_wanted": wanted,
             "path_rule": "forced" if path else f"bvh when faces_per_ray > {BVH_FACES_PER_RAY:g}"}

@@ -491,3 +491,108 @@ def cull_faces(vertices, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect, 
                              np.ascontiguousarray(R, dtype=np.float64), frustum_planes(fx, skew, cx, fy, cy, rect),
                              n_parts)
     return _faces_not_culled(faces, face_ok, codes, n_parts)
+
+
+# ------------------------------------------------------------------------------ culling several views at once
+# A camera cast through the faces of a cube (``central.direction_views``) culls the same mesh once per view.
+# These two kernels do it for all its views in one pass over the vertices and one over the faces: each
+# vertex is rotated once into the camera frame and then into each view's by a signed permutation
+# (``R_face``, exact), and each view's outcodes are those ``cull_faces`` computes from the view's rotation
+# ``R_face @ R`` (whose rows are the camera's rows, signed: the same products, the same bits).
+
+@njit(cache=True, parallel=True)
+def _vertex_outcodes_views(vertices, origin, R, R_faces, planes, n_parts):
+    """(V,) int64: ``_vertex_outcodes`` of every view, view k's 5 bits from bit 5k on (at most 6 views),
+    the views' rotations ``R_faces[k] @ R`` and planes ``planes[k]``."""
+    V = vertices.shape[0]
+    codes = np.zeros(V, np.int64)
+    per = (V + n_parts - 1) // n_parts
+    for part in prange(n_parts):
+        lo = min(V, np.int64(part) * per)
+        _outcodes_views_range(lo, min(V, lo + per), vertices, origin, R, R_faces, planes, codes)
+    return codes
+
+
+@njit(cache=True)
+def _outcodes_views_range(lo, hi, vertices, origin, R, R_faces, planes, codes):
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    for i in range(lo, hi):
+        X, Y, Z, _ = _vertex(vertices, i, ox, oy, oz, R)
+        all_codes = 0
+        for v in range(R_faces.shape[0]):
+            F = R_faces[v]
+            Xv = F[0, 0] * X + F[0, 1] * Y + F[0, 2] * Z
+            Yv = F[1, 0] * X + F[1, 1] * Y + F[1, 2] * Z
+            Zv = F[2, 0] * X + F[2, 1] * Y + F[2, 2] * Z
+            a = abs(Xv) + abs(Yv) + abs(Zv)
+            code = 0
+            for k in range(4):
+                e = planes[v, k, 0] * Xv + planes[v, k, 1] * Yv + planes[v, k, 2] * Zv
+                if e < -OUTCODE_ERR * planes[v, k, 3] * a:
+                    code |= 1 << k
+            if Zv < -ZMIN_EPS * a:
+                code |= 16
+            if not math.isfinite(a):
+                code = 0
+            all_codes |= code << (5 * v)
+        codes[i] = all_codes
+
+
+@njit(cache=True, parallel=True)
+def _faces_not_culled_views(faces, face_ok, codes, n_views, n_parts):
+    """Every view's ``_faces_not_culled``: (starts (n_views + 1,), ascending face ids view after view)."""
+    F = faces.shape[0]
+    per = (F + n_parts - 1) // n_parts
+    counts = np.zeros((n_parts, n_views), np.int64)
+    for part in prange(n_parts):
+        p = np.int64(part)
+        _not_culled_views(p * per, min(F, (p + 1) * per), faces, face_ok, codes, n_views, counts[p],
+                          np.empty(0, np.int32))
+    offsets = np.zeros((n_parts, n_views), np.int64)
+    starts = np.zeros(n_views + 1, np.int64)
+    total = 0
+    for v in range(n_views):
+        starts[v] = total
+        for part in range(n_parts):
+            offsets[part, v] = total
+            total += counts[part, v]
+    starts[n_views] = total
+    out = np.empty(total, np.int32)
+    for part in prange(n_parts):
+        p = np.int64(part)
+        _not_culled_views(p * per, min(F, (p + 1) * per), faces, face_ok, codes, n_views, offsets[p], out)
+    return starts, out
+
+
+@njit(cache=True)
+def _not_culled_views(lo, hi, faces, face_ok, codes, n_views, at, out):
+    """Faces ``lo`` to ``hi`` each view keeps: counted into ``at[v]`` when ``out`` is empty (the counting
+    pass), else written at ``out[at[v]]`` on."""
+    write = out.shape[0] > 0
+    for f in range(lo, hi):
+        if not face_ok[f]:
+            continue
+        c = codes[faces[f, 0]] & codes[faces[f, 1]] & codes[faces[f, 2]]
+        for v in range(n_views):
+            if ((c >> (5 * v)) & 31) == 0:
+                if write:
+                    out[at[v]] = f
+                at[v] += 1
+
+
+def cull_faces_views(vertices, origin, faces, face_ok, R, views, n_parts=16):
+    """``cull_faces`` for several planar views around one centre at once: ``views`` a list of
+    (R_face, K, rect), each view's rotation ``R_face @ R`` with ``R_face`` a signed permutation (a cube's
+    face, ``central.CUBE_FACES``). Returns each view's candidates, the same as ``cull_faces`` gives it."""
+    if not 1 <= len(views) <= 6:
+        raise ValueError(f"cull_faces_views takes 1 to 6 views, not {len(views)}")
+    R_faces = np.ascontiguousarray(np.stack([np.asarray(v[0], dtype=np.float64) for v in views]))
+    if not np.all(np.isin(R_faces, (-1.0, 0.0, 1.0))) or not np.all(np.abs(R_faces).sum(axis=2) == 1.0):
+        raise ValueError("cull_faces_views takes views whose rotations are signed permutations")
+    planes = np.ascontiguousarray(np.stack([
+        frustum_planes(float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2]), rect)
+        for _, K, rect in views]))
+    codes = _vertex_outcodes_views(vertices, np.ascontiguousarray(origin, dtype=np.float64),
+                                   np.ascontiguousarray(R, dtype=np.float64), R_faces, planes, n_parts)
+    starts, ids = _faces_not_culled_views(faces, face_ok, codes, len(views), n_parts)
+    return [ids[starts[v]:starts[v + 1]] for v in range(len(views))]
