@@ -63,11 +63,11 @@ CELLS_PER_CHUNK = 16
 
 
 #: Depth buckets per octave of a scattered cell's face order (``depth_bucket``). Faces in a bucket stay in
-#: binning's (the mesh's) order, which the loop runs faster than exact depth order: 2 per octave against
-#: the exact sort, one thread, the loop alone: panorama in the room 148 -> 133 ms, TUM-VI
-#: fisheye inside nefertiti 35 -> 31, the room's OpenCV-lens down view 93 -> 89, a dense close-up through
-#: that lens 269 -> 231, the bunny through it 61 -> 59 (4 per octave gave back half the panorama's gain, 1
-#: per octave cost the bunny 15 %).
+#: binning's (the mesh's) order, which the loop runs faster than exact depth order. The loop alone, two
+#: threads, against the exact sort: panorama in the room (6 views) 84 -> 75 ms, TUM-VI fisheye inside
+#: nefertiti 24 -> 21.5, the room's OpenCV-lens down view 57 -> 52, a 6.4M-face close-up through that lens
+#: 147 -> 117, the bunny through it 36 -> 36. 4 per octave kept only half the panorama's gain; 1 per
+#: octave cost the bunny 15 %; no sort at all took the panorama to 73 ms but cost the bunny 13 %.
 DEPTH_BUCKETS_PER_OCTAVE = 2
 _NO_DEPTH_BUCKET = -(1 << 40)
 
@@ -117,7 +117,8 @@ def _sort_tile(cell_faces, s0, s1, zmin, lst, lst_zmin):
     need it); ``lst_zmin[:n]`` then holds their depth bounds. Returns n.
 
     Lists up to ``TILE_INSERTION_MAX`` by insertion on a local copy of the keys (against indirect loads and
-    an argsort beyond 48 faces, 5-8 % off the bunny's, the street's and the terrain's loops); longer ones
+    an argsort beyond 48 faces: 4-6 % off the bunny's, the terrain's and the 6.4M-face close-up's loops, the
+    street's unchanged); longer ones
     (a dense mesh seen small puts thousands of faces in a tile) by argsort, to stay O(n log n). The order
     among equal depth bounds does not matter: the closest-hit rule breaks ties by face id."""
     n = s1 - s0
