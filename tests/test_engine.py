@@ -362,18 +362,24 @@ def test_subcells_hold_their_pixels_and_every_box_finds_its_pixels(seed, n, crow
         assert inside <= seen
 
 
+def _shuffled_cell(zmin, seed):
+    """A cell's face list for depth bounds ``zmin``: the faces shuffled, between foreign entries (-7) that a
+    sort must not touch; and an output list one longer than the cell."""
+    zmin = np.asarray(zmin, dtype=np.float64)
+    n = len(zmin)
+    rng = np.random.default_rng(seed)
+    cell_faces = np.concatenate([np.full(3, -7), rng.permutation(n), np.full(2, -7)]).astype(np.int32)
+    return zmin, n, cell_faces, np.full(n + 1, -1, np.int32)
+
+
 @settings(max_examples=80, deadline=None)
 @given(zmin=st.lists(st.sampled_from([0.0, 0.5, 1.0, 2.0, 1e-300, 3.0]) | st.floats(0.0, 1e6), min_size=0,
                      max_size=2 * tiles.TILE_INSERTION_MAX),
        seed=st.integers(0, 2**31 - 1))
 def test_tile_sort_is_nearest_first_on_both_sides_of_the_insertion_limit(zmin, seed):
     """``_sort_tile`` lists a tile's faces as a permutation, by ascending depth bound, with those bounds
-    beside them (the tile's early out reads them), whether it takes the insertion sort or the argsort."""
-    zmin = np.asarray(zmin, dtype=np.float64)
-    n = len(zmin)
-    rng = np.random.default_rng(seed)
-    cell_faces = np.concatenate([np.full(3, -7), rng.permutation(n), np.full(2, -7)]).astype(np.int32)
-    lst = np.full(n + 1, -1, np.int32)
+    beside them (the tile's early out reads them), whether it takes the insertion sort or the merge sort."""
+    zmin, n, cell_faces, lst = _shuffled_cell(zmin, seed)
     lst_zmin = np.full(n + 1, np.nan)
     got = tiles._sort_tile(cell_faces, 3, 3 + n, zmin, lst, lst_zmin)
     assert got == n
@@ -390,11 +396,7 @@ def test_scattered_cell_sort_is_by_depth_bucket_and_stable_on_both_sides_of_the_
     """``_sort_by_bucket`` lists a cell's faces as a permutation, by ascending ``depth_bucket``, and in their
     listed order within a bucket, whether it takes the insertion sort or the merge sort; ``depth_bucket`` is
     non-decreasing in the depth and splits each octave into ``DEPTH_BUCKETS_PER_OCTAVE`` equal steps."""
-    zmin = np.asarray(zmin, dtype=np.float64)
-    n = len(zmin)
-    rng = np.random.default_rng(seed)
-    cell_faces = np.concatenate([np.full(3, -7), rng.permutation(n), np.full(2, -7)]).astype(np.int32)
-    lst = np.full(n + 1, -1, np.int32)
+    zmin, n, cell_faces, lst = _shuffled_cell(zmin, seed)
     keys = np.empty(n + 1, np.int64)
     got = tiles._sort_by_bucket(cell_faces, 3, 3 + n, zmin, lst, keys)
     assert got == n

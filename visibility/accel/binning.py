@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import get_num_threads, njit, prange
 
-from .frustum import rect_outside
+from .frustum import part_offsets, rect_outside
 
 #: Parts of the faces binned in parallel, per thread (more: better balance, larger count arrays).
 PARTS_PER_THREAD = 4
@@ -59,38 +59,10 @@ def _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
 
 
 @njit(cache=True)
-def _bin_count(part, box, keep, lines, x0, y0, cell, nx, ny, per, counts):
-    """How many faces of ``part`` (candidates ``part * per`` onwards) each cell keeps."""
-    M = box.shape[0]
-    for m in range(part * per, min(M, (part + 1) * per)):
-        if not keep[m]:
-            continue
-        i0, i1, j0, j1 = _cell_range(box, m, x0, y0, cell, nx, ny)
-        for j in range(j0, j1 + 1):
-            for i in range(i0, i1 + 1):
-                if _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
-                    counts[part, j * nx + i] += 1
-
-
-@njit(cache=True)
-def _bin_offsets(counts):
-    """Cell c's list: part 0's faces, then part 1's, ...: the cells' starts, and where each part writes."""
-    n_parts, n_cells = counts.shape
-    start = np.zeros(n_cells + 1, np.int64)
-    offset = np.empty((n_parts, n_cells), np.int64)
-    total = 0
-    for c in range(n_cells):
-        start[c] = total
-        for part in range(n_parts):
-            offset[part, c] = total
-            total += counts[part, c]
-    start[n_cells] = total
-    return start, offset
-
-
-@njit(cache=True)
-def _bin_fill(part, box, keep, lines, x0, y0, cell, nx, ny, per, offset, items):
-    """Each kept face of ``part`` into its cells' lists, at the part's offsets."""
+def _bin_part(part, box, keep, lines, x0, y0, cell, nx, ny, per, at, items):
+    """The kept faces of ``part`` (candidates ``part * per`` onwards) in each cell they reach: counted into
+    ``at[part, c]`` when ``items`` is empty (the counting pass), else written at ``items[at[part, c]]`` on."""
+    write = items.shape[0] > 0
     M = box.shape[0]
     for m in range(part * per, min(M, (part + 1) * per)):
         if not keep[m]:
@@ -100,8 +72,9 @@ def _bin_fill(part, box, keep, lines, x0, y0, cell, nx, ny, per, offset, items):
             for i in range(i0, i1 + 1):
                 if _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
                     c = j * nx + i
-                    items[offset[part, c]] = m
-                    offset[part, c] += 1
+                    if write:
+                        items[at[part, c]] = m
+                    at[part, c] += 1
 
 
 @njit(cache=True, parallel=True)
@@ -110,12 +83,13 @@ def _bin(box, keep, lines, x0, y0, cell, nx, ny, n_parts):
     M = box.shape[0]
     per = (M + n_parts - 1) // n_parts
     counts = np.zeros((n_parts, nx * ny), np.int64)
+    none = np.empty(0, np.int32)
     for part in prange(n_parts):
-        _bin_count(np.int64(part), box, keep, lines, x0, y0, cell, nx, ny, per, counts)
-    start, offset = _bin_offsets(counts)
+        _bin_part(np.int64(part), box, keep, lines, x0, y0, cell, nx, ny, per, counts, none)
+    start, offset = part_offsets(counts)  # a cell lists part 0's faces, then part 1's, ...
     items = np.empty(start[-1], np.int32)
     for part in prange(n_parts):
-        _bin_fill(np.int64(part), box, keep, lines, x0, y0, cell, nx, ny, per, offset, items)
+        _bin_part(np.int64(part), box, keep, lines, x0, y0, cell, nx, ny, per, offset, items)
     return start, items
 
 

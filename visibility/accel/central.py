@@ -13,7 +13,8 @@ pixel gets the same bits on either path; only the time differs. The choice is ma
 culling gives for free: the faces left after culling per valid pixel ray (``faces_per_ray``), against
 ``BVH_FACES_PER_RAY``. Culling is by the BVH's records when the scene has a BVH (``bvh_cull``, work that
 follows what is in view), else by the vertices' outcodes (``frustum.cull_faces``, work that follows the
-mesh; the views of a cube around the centre in one pass, ``frustum.cull_faces_views``). Methods other than the engine's own run in the tile loops only.
+mesh; the views of a cube around the centre in one pass, ``frustum.cull_faces_views``). Methods other
+than the engine's own run in the tile loops only.
 """
 
 from __future__ import annotations

@@ -408,8 +408,7 @@ def rect_outside(lines, m, x0, x1, y0, y1):
 # ------------------------------------------------------------------------------ culling by outcodes
 @njit(cache=True, parallel=True)
 def _vertex_outcodes(vertices, origin, R, planes, n_parts):
-    """Per vertex, a bit per frustum plane it lies wholly outside of (beyond its rounding), and bit 4 when
-    it lies behind the camera plane."""
+    """Per vertex, its ``_outcode`` against the view's ``planes`` (1, 4, 4)."""
     V = vertices.shape[0]
     codes = np.zeros(V, np.uint8)
     per = (V + n_parts - 1) // n_parts
@@ -424,16 +423,24 @@ def _outcodes_range(lo, hi, vertices, origin, R, planes, codes):
     ox, oy, oz = origin[0], origin[1], origin[2]
     for i in range(lo, hi):
         X, Y, Z, a = _vertex(vertices, i, ox, oy, oz, R)
+        codes[i] = _outcode(X, Y, Z, a, planes, 0)
+
+
+@njit(cache=True, inline="always")
+def _outcode(X, Y, Z, a, planes, v):
+    """The outcode of a view-frame point of size ``a`` against view ``v``'s planes ``planes[v]``: a bit per
+    side plane it lies wholly outside of (beyond its rounding), bit 4 when behind the camera plane, none
+    when not finite."""
+    code = 0
+    for k in range(4):
+        e = planes[v, k, 0] * X + planes[v, k, 1] * Y + planes[v, k, 2] * Z
+        if e < -OUTCODE_ERR * planes[v, k, 3] * a:
+            code |= 1 << k
+    if Z < -ZMIN_EPS * a:
+        code |= 16
+    if not math.isfinite(a):
         code = 0
-        for k in range(4):
-            e = planes[k, 0] * X + planes[k, 1] * Y + planes[k, 2] * Z
-            if e < -OUTCODE_ERR * planes[k, 3] * a:
-                code |= 1 << k
-        if Z < -ZMIN_EPS * a:
-            code |= 16
-        if not math.isfinite(a):
-            code = 0
-        codes[i] = code
+    return code
 
 
 @njit(cache=True, parallel=True)
@@ -469,6 +476,24 @@ def _not_culled(lo, hi, faces, face_ok, codes, out, n0):
     return n - n0
 
 
+@njit(cache=True)
+def part_offsets(counts):
+    """Lists filled in parallel parts, ``counts[part, c]`` items of list c from each part: list c holds
+    part 0's items, then part 1's, ... Returns the lists' starts (n_lists + 1,) and where each part writes
+    in each list (n_parts, n_lists). (Binning's cell lists and the views' candidates share it.)"""
+    n_parts, n_lists = counts.shape
+    start = np.zeros(n_lists + 1, np.int64)
+    offset = np.empty((n_parts, n_lists), np.int64)
+    total = 0
+    for c in range(n_lists):
+        start[c] = total
+        for part in range(n_parts):
+            offset[part, c] = total
+            total += counts[part, c]
+    start[n_lists] = total
+    return start, offset
+
+
 def frustum_planes(fx, skew, cx, fy, cy, rect):
     """(4, 4) float64: the four planes through the centre and the rectangle's borders, camera frame, as
     (normal, row magnitude): inside is ``normal . P >= 0``."""
@@ -488,8 +513,8 @@ def cull_faces(vertices, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect, 
         Ascending face ids.
     """
     codes = _vertex_outcodes(vertices, np.ascontiguousarray(origin, dtype=np.float64),
-                             np.ascontiguousarray(R, dtype=np.float64), frustum_planes(fx, skew, cx, fy, cy, rect),
-                             n_parts)
+                             np.ascontiguousarray(R, dtype=np.float64),
+                             np.ascontiguousarray(frustum_planes(fx, skew, cx, fy, cy, rect)[None]), n_parts)
     return _faces_not_culled(faces, face_ok, codes, n_parts)
 
 
@@ -524,17 +549,7 @@ def _outcodes_views_range(lo, hi, vertices, origin, R, R_faces, planes, codes):
             Xv = F[0, 0] * X + F[0, 1] * Y + F[0, 2] * Z
             Yv = F[1, 0] * X + F[1, 1] * Y + F[1, 2] * Z
             Zv = F[2, 0] * X + F[2, 1] * Y + F[2, 2] * Z
-            a = abs(Xv) + abs(Yv) + abs(Zv)
-            code = 0
-            for k in range(4):
-                e = planes[v, k, 0] * Xv + planes[v, k, 1] * Yv + planes[v, k, 2] * Zv
-                if e < -OUTCODE_ERR * planes[v, k, 3] * a:
-                    code |= 1 << k
-            if Zv < -ZMIN_EPS * a:
-                code |= 16
-            if not math.isfinite(a):
-                code = 0
-            all_codes |= code << (5 * v)
+            all_codes |= _outcode(Xv, Yv, Zv, abs(Xv) + abs(Yv) + abs(Zv), planes, v) << (5 * v)
         codes[i] = all_codes
 
 
@@ -548,16 +563,8 @@ def _faces_not_culled_views(faces, face_ok, codes, n_views, n_parts):
         p = np.int64(part)
         _not_culled_views(p * per, min(F, (p + 1) * per), faces, face_ok, codes, n_views, counts[p],
                           np.empty(0, np.int32))
-    offsets = np.zeros((n_parts, n_views), np.int64)
-    starts = np.zeros(n_views + 1, np.int64)
-    total = 0
-    for v in range(n_views):
-        starts[v] = total
-        for part in range(n_parts):
-            offsets[part, v] = total
-            total += counts[part, v]
-    starts[n_views] = total
-    out = np.empty(total, np.int32)
+    starts, offsets = part_offsets(counts)
+    out = np.empty(starts[n_views], np.int32)
     for part in prange(n_parts):
         p = np.int64(part)
         _not_culled_views(p * per, min(F, (p + 1) * per), faces, face_ok, codes, n_views, offsets[p], out)

@@ -55,7 +55,7 @@ TILE = 8
 EARLY_OUT_REL = 1e-12
 TILE_FULL_CHECK = 4
 #: Longest face lists sorted by insertion, in a scattered cell (``_sort_by_bucket``) and in a pinhole tile
-#: (``_sort_tile``); longer ones by argsort, to stay O(n log n).
+#: (``_sort_tile``); longer ones by merge sort, to stay O(n log n).
 SORT_INSERTION_MAX = 48
 TILE_INSERTION_MAX = 256
 #: Consecutive cells a thread of the scattered loop takes at a time.
@@ -83,24 +83,20 @@ def depth_bucket(z):
     return DEPTH_BUCKETS_PER_OCTAVE * e + int((mant - 0.5) * (2 * DEPTH_BUCKETS_PER_OCTAVE))
 
 
-@njit(cache=True)
-def _sort_by_bucket(cell_faces, s0, s1, zmin, lst, keys):
-    """Copy the cell's faces into ``lst`` by ascending ``depth_bucket`` of their depth bound, in their
-    listed order within a bucket (a stable sort: insertion for short lists, merge sort for long ones);
-    ``keys[:n]`` then holds their buckets. Returns n."""
-    n = s1 - s0
-    if n > SORT_INSERTION_MAX:
-        for i in range(n):
-            keys[i] = depth_bucket(zmin[cell_faces[s0 + i]])
+@njit(cache=True, inline="always")
+def _sort_listed(lst, keys, n, insertion_max):
+    """Sort ``lst[:n]`` and ``keys[:n]`` together by key, stably: by insertion up to ``insertion_max``
+    items, by merge sort beyond (O(n log n))."""
+    if n > insertion_max:
         order = np.argsort(keys[:n], kind="mergesort")
-        for i in range(n):
-            lst[i] = cell_faces[s0 + order[i]]
-        for i in range(n):
-            keys[i] = depth_bucket(zmin[lst[i]])
-        return n
-    for i in range(n):
-        f = cell_faces[s0 + i]
-        key = depth_bucket(zmin[f])
+        sorted_lst = lst[:n][order]
+        sorted_keys = keys[:n][order]
+        lst[:n] = sorted_lst
+        keys[:n] = sorted_keys
+        return
+    for i in range(1, n):
+        f = lst[i]
+        key = keys[i]
         j = i - 1
         while j >= 0 and keys[j] > key:
             lst[j + 1] = lst[j]
@@ -108,6 +104,18 @@ def _sort_by_bucket(cell_faces, s0, s1, zmin, lst, keys):
             j -= 1
         lst[j + 1] = f
         keys[j + 1] = key
+
+
+@njit(cache=True)
+def _sort_by_bucket(cell_faces, s0, s1, zmin, lst, keys):
+    """Copy the cell's faces into ``lst`` by ascending ``depth_bucket`` of their depth bound, in their
+    listed order within a bucket (``_sort_listed``, up to ``SORT_INSERTION_MAX`` by insertion);
+    ``keys[:n]`` then holds their buckets. Returns n."""
+    n = s1 - s0
+    for i in range(n):
+        lst[i] = cell_faces[s0 + i]
+        keys[i] = depth_bucket(zmin[lst[i]])
+    _sort_listed(lst, keys, n, SORT_INSERTION_MAX)
     return n
 
 
@@ -116,28 +124,15 @@ def _sort_tile(cell_faces, s0, s1, zmin, lst, lst_zmin):
     """A pinhole tile's faces into ``lst``, nearest first (ascending depth bound, exactly: its early outs
     need it); ``lst_zmin[:n]`` then holds their depth bounds. Returns n.
 
-    Lists up to ``TILE_INSERTION_MAX`` by insertion on a local copy of the keys (against indirect loads and
-    an argsort beyond 48 faces: 4-6 % off the bunny's, the terrain's and the 6.4M-face close-up's loops, the
-    street's unchanged); longer ones
-    (a dense mesh seen small puts thousands of faces in a tile) by argsort, to stay O(n log n). The order
-    among equal depth bounds does not matter: the closest-hit rule breaks ties by face id."""
+    Sorted on a local copy of the keys (``_sort_listed``), by insertion up to ``TILE_INSERTION_MAX`` faces:
+    against indirect loads and an argsort beyond 48 faces, 4-6 % off the bunny's, the terrain's and the
+    6.4M-face close-up's loops, the street's unchanged. The order among equal depth bounds does not
+    matter: the closest-hit rule breaks ties by face id."""
     n = s1 - s0
-    if n > TILE_INSERTION_MAX:
-        order = np.argsort(zmin[cell_faces[s0:s1]])
-        for i in range(n):
-            lst[i] = cell_faces[s0 + order[i]]
-            lst_zmin[i] = zmin[lst[i]]
-        return n
     for i in range(n):
-        f = cell_faces[s0 + i]
-        key = zmin[f]
-        j = i - 1
-        while j >= 0 and lst_zmin[j] > key:
-            lst[j + 1] = lst[j]
-            lst_zmin[j + 1] = lst_zmin[j]
-            j -= 1
-        lst[j + 1] = f
-        lst_zmin[j + 1] = key
+        lst[i] = cell_faces[s0 + i]
+        lst_zmin[i] = zmin[lst[i]]
+    _sort_listed(lst, lst_zmin, n, TILE_INSERTION_MAX)
     return n
 
 
