@@ -17,7 +17,7 @@ from calib import Camera
 from visibility import Scene, warmup
 from visibility.accel import binning, frustum, tiles
 
-SETUP_KERNELS = (frustum._vertex_outcodes, frustum._faces_not_culled, frustum._face_regions_parts, binning._bin)
+SETUP_KERNELS = (frustum._vertex_outcodes, frustum._not_culled_parts, frustum._face_regions_parts, binning._bin_parts)
 
 
 def _camera(kind):

@@ -7,9 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from numba import njit, prange
+from numba import njit
 
 from calib import InputError
+
+from .accel import threads
 
 
 class MeshError(InputError):
@@ -59,35 +61,35 @@ class Mesh:
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
 
 
-@njit(cache=True, parallel=True)
 def _zero_area(vertices, faces):
     """(F,) bool: faces of exactly zero area in float64, (B-A) x (C-A) == 0 relative to their first vertex.
 
     Any face with a non-zero cross product can be hit, and M-T decides thin ones by its own test; these
     cannot, so the engine skips them and counts them.
     """
-    F = faces.shape[0]
-    out = np.empty(F, np.bool_)
-    n_parts = 16
-    per = (F + n_parts - 1) // n_parts
-    for part in prange(n_parts):
-        lo = min(F, np.int64(part) * per)  # each part a call, its index signed (see frustum.PARTS_PER_THREAD)
-        _zero_area_range(lo, min(F, lo + per), vertices, faces, out)
+    out = np.empty(faces.shape[0], np.bool_)
+    threads.run(_zero_area_parts, 16, vertices, faces, out)
     return out
 
 
-@njit(cache=True)
-def _zero_area_range(lo, hi, vertices, faces, out):
-    for f in range(lo, hi):
-        a = vertices[faces[f, 0]]
-        b = vertices[faces[f, 1]]
-        c = vertices[faces[f, 2]]
-        e1x, e1y, e1z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-        e2x, e2y, e2z = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-        nx = e1y * e2z - e1z * e2y
-        ny = e1z * e2x - e1x * e2z
-        nz = e1x * e2y - e1y * e2x
-        out[f] = nx == 0.0 and ny == 0.0 and nz == 0.0
+@threads.loop_kernel
+def _zero_area_parts(counter, n_parts, vertices, faces, out):
+    F = faces.shape[0]
+    per = (F + n_parts - 1) // n_parts
+    while True:
+        part = threads.claim(counter)
+        if part >= n_parts:
+            return
+        for f in range(min(F, part * per), min(F, (part + 1) * per)):
+            a = vertices[faces[f, 0]]
+            b = vertices[faces[f, 1]]
+            c = vertices[faces[f, 2]]
+            e1x, e1y, e1z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+            e2x, e2y, e2z = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+            nx = e1y * e2z - e1z * e2y
+            ny = e1z * e2x - e1x * e2z
+            nz = e1x * e2y - e1y * e2x
+            out[f] = nx == 0.0 and ny == 0.0 and nz == 0.0
 
 
 def _used_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:

@@ -93,7 +93,7 @@ def compile_setup() -> None:
 
 def compile_loop(kind: str) -> None:
     """Compile the tile loop of a ``kind`` ("pinhole" or "scattered") view, on a tiny view of no faces."""
-    from .accel import tiles
+    from .accel import threads, tiles
     from .accel.frustum import LINE_WORDS
     from .accel.views import scattered_pixels
 
@@ -102,13 +102,13 @@ def compile_loop(kind: str) -> None:
     box, zmin, lines = np.zeros((0, 4)), np.zeros(0), np.zeros((0, LINE_WORDS))
     outs = tiles.miss_outputs(4)
     if kind == "pinhole":
-        tiles.cast_pinhole_tiles(verts, origin, faces, cand, box, zmin, lines, np.zeros(2, np.int64), items, 1, 1,
-                                 2, 2, fx, skew, cx, fy, cy, R, False, *outs)
+        threads.run(tiles.cast_pinhole_tiles, verts, origin, faces, cand, box, zmin, lines, np.zeros(2, np.int64),
+                    items, 1, 1, 2, 2, fx, skew, cx, fy, cy, R, False, *outs)
         return
     sp = scattered_pixels(np.zeros((4, 2)), None, np.array([[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]))
-    tiles.cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, np.zeros(sp.nx * sp.ny + 1, np.int64),
-                               items, sp.pix_start, sp.pix_list, sp.x0, sp.y0, sp.cell, sp.nx, sp.cell_sub,
-                               sp.sub_base, sp.sub_start, sp.cell_uv, *tiles.ray_sources(sp), R, False, *outs)
+    threads.run(tiles.cast_scattered_cells, verts, origin, faces, cand, box, zmin, lines,
+                np.zeros(sp.nx * sp.ny + 1, np.int64), items, sp.pix_start, sp.pix_list, sp.x0, sp.y0, sp.cell, sp.nx,
+                sp.cell_sub, sp.sub_base, sp.sub_start, sp.cell_uv, *tiles.ray_sources(sp), R, False, *outs)
 
 
 def loop_kind(camera) -> str:

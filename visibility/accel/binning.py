@@ -17,8 +17,9 @@ A scattered view's pixels are sorted into the same cells, and inside each cell i
 from __future__ import annotations
 
 import numpy as np
-from numba import get_num_threads, njit, prange
+from numba import njit
 
+from . import threads
 from .frustum import part_offsets, rect_outside
 
 #: Parts of the faces binned in parallel, per thread (more: better balance, larger count arrays).
@@ -58,39 +59,28 @@ def _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
                             y0 + j * cell - s, y0 + (j + 1) * cell + s)
 
 
-@njit(cache=True)
-def _bin_part(part, box, keep, lines, x0, y0, cell, nx, ny, per, at, items):
-    """The kept faces of ``part`` (candidates ``part * per`` onwards) in each cell they reach: counted into
+@threads.loop_kernel
+def _bin_parts(counter, n_parts, box, keep, lines, x0, y0, cell, nx, ny, at, items):
+    """The kept faces, part after part (contiguous candidates), in each cell they reach: counted into
     ``at[part, c]`` when ``items`` is empty (the counting pass), else written at ``items[at[part, c]]`` on."""
     write = items.shape[0] > 0
     M = box.shape[0]
-    for m in range(part * per, min(M, (part + 1) * per)):
-        if not keep[m]:
-            continue
-        i0, i1, j0, j1 = _cell_range(box, m, x0, y0, cell, nx, ny)
-        for j in range(j0, j1 + 1):
-            for i in range(i0, i1 + 1):
-                if _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
-                    c = j * nx + i
-                    if write:
-                        items[at[part, c]] = m
-                    at[part, c] += 1
-
-
-@njit(cache=True, parallel=True)
-def _bin(box, keep, lines, x0, y0, cell, nx, ny, n_parts):
-    # each part a call of a plain kernel, its index signed (see frustum.PARTS_PER_THREAD)
-    M = box.shape[0]
     per = (M + n_parts - 1) // n_parts
-    counts = np.zeros((n_parts, nx * ny), np.int64)
-    none = np.empty(0, np.int32)
-    for part in prange(n_parts):
-        _bin_part(np.int64(part), box, keep, lines, x0, y0, cell, nx, ny, per, counts, none)
-    start, offset = part_offsets(counts)  # a cell lists part 0's faces, then part 1's, ...
-    items = np.empty(start[-1], np.int32)
-    for part in prange(n_parts):
-        _bin_part(np.int64(part), box, keep, lines, x0, y0, cell, nx, ny, per, offset, items)
-    return start, items
+    while True:
+        part = threads.claim(counter)
+        if part >= n_parts:
+            return
+        for m in range(part * per, min(M, (part + 1) * per)):
+            if not keep[m]:
+                continue
+            i0, i1, j0, j1 = _cell_range(box, m, x0, y0, cell, nx, ny)
+            for j in range(j0, j1 + 1):
+                for i in range(i0, i1 + 1):
+                    if _cell_passes(lines, m, i, j, i0, i1, j0, j1, x0, y0, cell):
+                        c = j * nx + i
+                        if write:
+                            items[at[part, c]] = m
+                        at[part, c] += 1
 
 
 def bin_faces(box, keep, lines, x0, y0, cell, nx, ny):
@@ -110,8 +100,14 @@ def bin_faces(box, keep, lines, x0, y0, cell, nx, ny):
     cell_items : (P,) int32
         Candidate indices, cell after cell.
     """
-    n_parts = max(1, PARTS_PER_THREAD * get_num_threads())
-    return _bin(box, keep, lines, float(x0), float(y0), float(cell), int(nx), int(ny), n_parts)
+    n_parts = PARTS_PER_THREAD * threads.n_threads()
+    args = (box, keep, lines, float(x0), float(y0), float(cell), int(nx), int(ny))
+    counts = np.zeros((n_parts, int(nx) * int(ny)), np.int64)
+    threads.run(_bin_parts, n_parts, *args, counts, np.empty(0, np.int32))
+    start, offset = part_offsets(counts)  # a cell lists part 0's faces, then part 1's, ...
+    items = np.empty(start[-1], np.int32)
+    threads.run(_bin_parts, n_parts, *args, offset, items)
+    return start, items
 
 
 #: A scattered view's cell is split into S x S sub-cells, S the smallest power of two (at most

@@ -59,16 +59,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import get_num_threads, njit, prange
+from numba import njit
 
 from ..kernels.floats import EPS64
+from . import threads
 
 
-#: The light loops here (face regions, outcodes, culling) are ``prange`` loops over this many parts per
-#: thread, each part a plain kernel over its range: numba's parallel transform compiles a parfor's body
-#: twice over (the function and its gufunc), and a body of one call keeps that cheap (the first run
-#: compiled face_regions in 11 s as one prange body). The part index is made signed (it is unsigned in the
-#: gufunc), so that the kernel has one signature.
+#: The light loops here (face regions, outcodes, culling) run in this many parts per thread, claimed one at
+#: a time (``threads``): more parts balance better, each costs a claim.
 PARTS_PER_THREAD = 4
 FRONT_REL = 1e-6
 LINE_ERR = 256.0 * EPS64
@@ -221,21 +219,23 @@ def face_regions(vertices, origin, faces, candidates, face_ok, R, fx, skew, cx, 
     zmin = np.zeros(M)
     keep = np.zeros(M, np.bool_)
     lines = np.zeros((M, LINE_WORDS))
-    _face_regions_parts(PARTS_PER_THREAD * get_num_threads(), vertices,
-                        np.ascontiguousarray(origin, dtype=np.float64), faces, candidates, face_ok,
-                        np.ascontiguousarray(R, dtype=np.float64), float(fx), float(skew), float(cx), float(fy),
-                        float(cy), np.ascontiguousarray(rect, dtype=np.float64), bool(cull_back), bool(pixel_grid),
-                        box, zmin, keep, lines)
+    threads.run(_face_regions_parts, PARTS_PER_THREAD * threads.n_threads(), vertices,
+                np.ascontiguousarray(origin, dtype=np.float64), faces, candidates, face_ok,
+                np.ascontiguousarray(R, dtype=np.float64), float(fx), float(skew), float(cx), float(fy), float(cy),
+                np.ascontiguousarray(rect, dtype=np.float64), bool(cull_back), bool(pixel_grid), box, zmin, keep, lines)
     return box, zmin, keep, lines
 
 
-@njit(cache=True, parallel=True)
-def _face_regions_parts(n_parts, vertices, origin, faces, candidates, face_ok, R, fx, skew, cx, fy, cy, rect,
-                        cull_back, pixel_grid, box, zmin, keep, lines):
+@threads.loop_kernel
+def _face_regions_parts(counter, n_parts, vertices, origin, faces, candidates, face_ok, R, fx, skew, cx, fy, cy,
+                        rect, cull_back, pixel_grid, box, zmin, keep, lines):
     M = candidates.shape[0]
     per = (M + n_parts - 1) // n_parts
-    for part in prange(n_parts):
-        lo = min(M, np.int64(part) * per)  # signed: one signature for the part's kernel (see PARTS_PER_THREAD)
+    while True:
+        part = threads.claim(counter)
+        if part >= n_parts:
+            return
+        lo = min(M, part * per)
         _face_regions_range(lo, min(M, lo + per), vertices, origin, faces, candidates, face_ok, R, fx, skew, cx,
                             fy, cy, rect, cull_back, pixel_grid, box, zmin, keep, lines)
 
@@ -406,24 +406,19 @@ def rect_outside(lines, m, x0, x1, y0, y1):
 
 
 # ------------------------------------------------------------------------------ culling by outcodes
-@njit(cache=True, parallel=True)
-def _vertex_outcodes(vertices, origin, R, planes, n_parts):
-    """Per vertex, its ``_outcode`` against the view's ``planes`` (1, 4, 4)."""
+@threads.loop_kernel
+def _vertex_outcodes(counter, n_parts, vertices, origin, R, planes, codes):
+    """Per vertex, its ``_outcode`` against the view's ``planes`` (1, 4, 4), into ``codes``."""
     V = vertices.shape[0]
-    codes = np.zeros(V, np.uint8)
     per = (V + n_parts - 1) // n_parts
-    for part in prange(n_parts):
-        lo = min(V, np.int64(part) * per)
-        _outcodes_range(lo, min(V, lo + per), vertices, origin, R, planes, codes)
-    return codes
-
-
-@njit(cache=True)
-def _outcodes_range(lo, hi, vertices, origin, R, planes, codes):
     ox, oy, oz = origin[0], origin[1], origin[2]
-    for i in range(lo, hi):
-        X, Y, Z, a = _vertex(vertices, i, ox, oy, oz, R)
-        codes[i] = _outcode(X, Y, Z, a, planes, 0)
+    while True:
+        part = threads.claim(counter)
+        if part >= n_parts:
+            return
+        for i in range(min(V, part * per), min(V, (part + 1) * per)):
+            X, Y, Z, a = _vertex(vertices, i, ox, oy, oz, R)
+            codes[i] = _outcode(X, Y, Z, a, planes, 0)
 
 
 @njit(cache=True, inline="always")
@@ -443,37 +438,37 @@ def _outcode(X, Y, Z, a, planes, v):
     return code
 
 
-@njit(cache=True, parallel=True)
-def _faces_not_culled(faces, face_ok, codes, n_parts):
+@threads.loop_kernel
+def _not_culled_parts(counter, n_parts, faces, face_ok, codes, n_views, at, out):
+    """The faces each view keeps, part after part of the faces: counted into ``at[part, v]`` when ``out`` is
+    empty (the counting pass), else written at ``out[at[part, v]]`` on. View v's outcode is bits 5v to
+    5v + 4 of ``codes``."""
     F = faces.shape[0]
     per = (F + n_parts - 1) // n_parts
-    counts = np.zeros(n_parts, np.int64)
-    none = np.empty(0, np.int32)
-    for part in prange(n_parts):
-        p = np.int64(part)
-        counts[p] = _not_culled(p * per, min(F, (p + 1) * per), faces, face_ok, codes, none, 0)
-    offsets = np.zeros(n_parts + 1, np.int64)
-    for part in range(n_parts):
-        offsets[part + 1] = offsets[part] + counts[part]
-    out = np.empty(offsets[n_parts], np.int32)
-    for part in prange(n_parts):
-        p = np.int64(part)
-        _not_culled(p * per, min(F, (p + 1) * per), faces, face_ok, codes, out, offsets[p])
-    return out
-
-
-@njit(cache=True)
-def _not_culled(lo, hi, faces, face_ok, codes, out, n0):
-    """How many of faces ``lo`` to ``hi`` culling keeps; written from ``out[n0]`` on unless ``out`` is
-    empty (the counting pass)."""
     write = out.shape[0] > 0
-    n = n0
-    for f in range(lo, hi):
-        if face_ok[f] and (codes[faces[f, 0]] & codes[faces[f, 1]] & codes[faces[f, 2]]) == 0:
-            if write:
-                out[n] = f
-            n += 1
-    return n - n0
+    while True:
+        part = threads.claim(counter)
+        if part >= n_parts:
+            return
+        for f in range(min(F, part * per), min(F, (part + 1) * per)):
+            if not face_ok[f]:
+                continue
+            c = np.int64(codes[faces[f, 0]] & codes[faces[f, 1]] & codes[faces[f, 2]])
+            for v in range(n_views):
+                if ((c >> (5 * v)) & 31) == 0:
+                    if write:
+                        out[at[part, v]] = f
+                    at[part, v] += 1
+
+
+def _faces_not_culled(faces, face_ok, codes, n_views, n_parts):
+    """Every view's kept faces: (starts (n_views + 1,), ascending face ids view after view)."""
+    counts = np.zeros((n_parts, n_views), np.int64)
+    threads.run(_not_culled_parts, n_parts, faces, face_ok, codes, n_views, counts, np.empty(0, np.int32))
+    starts, offsets = part_offsets(counts)  # a view lists part 0's faces, then part 1's, ...
+    out = np.empty(starts[n_views], np.int32)
+    threads.run(_not_culled_parts, n_parts, faces, face_ok, codes, n_views, offsets, out)
+    return starts, out
 
 
 @njit(cache=True)
@@ -512,10 +507,11 @@ def cull_faces(vertices, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect, 
     candidates : (M,) int32
         Ascending face ids.
     """
-    codes = _vertex_outcodes(vertices, np.ascontiguousarray(origin, dtype=np.float64),
-                             np.ascontiguousarray(R, dtype=np.float64),
-                             np.ascontiguousarray(frustum_planes(fx, skew, cx, fy, cy, rect)[None]), n_parts)
-    return _faces_not_culled(faces, face_ok, codes, n_parts)
+    codes = np.zeros(vertices.shape[0], np.uint8)
+    threads.run(_vertex_outcodes, n_parts, vertices, np.ascontiguousarray(origin, dtype=np.float64),
+                np.ascontiguousarray(R, dtype=np.float64),
+                np.ascontiguousarray(frustum_planes(fx, skew, cx, fy, cy, rect)[None]), codes)
+    return _faces_not_culled(faces, face_ok, codes, 1, n_parts)[1]
 
 
 # ------------------------------------------------------------------------------ culling several views at once
@@ -525,66 +521,27 @@ def cull_faces(vertices, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect, 
 # (``R_face``, exact), and each view's outcodes are those ``cull_faces`` computes from the view's rotation
 # ``R_face @ R`` (whose rows are the camera's rows, signed: the same products, the same bits).
 
-@njit(cache=True, parallel=True)
-def _vertex_outcodes_views(vertices, origin, R, R_faces, planes, n_parts):
-    """(V,) int64: ``_vertex_outcodes`` of every view, view k's 5 bits from bit 5k on (at most 6 views),
-    the views' rotations ``R_faces[k] @ R`` and planes ``planes[k]``."""
+@threads.loop_kernel
+def _vertex_outcodes_views(counter, n_parts, vertices, origin, R, R_faces, planes, codes):
+    """(V,) int64 into ``codes``: ``_vertex_outcodes`` of every view, view k's 5 bits from bit 5k on (at most
+    6 views), the views' rotations ``R_faces[k] @ R`` and planes ``planes[k]``."""
     V = vertices.shape[0]
-    codes = np.zeros(V, np.int64)
     per = (V + n_parts - 1) // n_parts
-    for part in prange(n_parts):
-        lo = min(V, np.int64(part) * per)
-        _outcodes_views_range(lo, min(V, lo + per), vertices, origin, R, R_faces, planes, codes)
-    return codes
-
-
-@njit(cache=True)
-def _outcodes_views_range(lo, hi, vertices, origin, R, R_faces, planes, codes):
     ox, oy, oz = origin[0], origin[1], origin[2]
-    for i in range(lo, hi):
-        X, Y, Z, _ = _vertex(vertices, i, ox, oy, oz, R)
-        all_codes = 0
-        for v in range(R_faces.shape[0]):
-            F = R_faces[v]
-            Xv = F[0, 0] * X + F[0, 1] * Y + F[0, 2] * Z
-            Yv = F[1, 0] * X + F[1, 1] * Y + F[1, 2] * Z
-            Zv = F[2, 0] * X + F[2, 1] * Y + F[2, 2] * Z
-            all_codes |= _outcode(Xv, Yv, Zv, abs(Xv) + abs(Yv) + abs(Zv), planes, v) << (5 * v)
-        codes[i] = all_codes
-
-
-@njit(cache=True, parallel=True)
-def _faces_not_culled_views(faces, face_ok, codes, n_views, n_parts):
-    """Every view's ``_faces_not_culled``: (starts (n_views + 1,), ascending face ids view after view)."""
-    F = faces.shape[0]
-    per = (F + n_parts - 1) // n_parts
-    counts = np.zeros((n_parts, n_views), np.int64)
-    for part in prange(n_parts):
-        p = np.int64(part)
-        _not_culled_views(p * per, min(F, (p + 1) * per), faces, face_ok, codes, n_views, counts[p],
-                          np.empty(0, np.int32))
-    starts, offsets = part_offsets(counts)
-    out = np.empty(starts[n_views], np.int32)
-    for part in prange(n_parts):
-        p = np.int64(part)
-        _not_culled_views(p * per, min(F, (p + 1) * per), faces, face_ok, codes, n_views, offsets[p], out)
-    return starts, out
-
-
-@njit(cache=True)
-def _not_culled_views(lo, hi, faces, face_ok, codes, n_views, at, out):
-    """Faces ``lo`` to ``hi`` each view keeps: counted into ``at[v]`` when ``out`` is empty (the counting
-    pass), else written at ``out[at[v]]`` on."""
-    write = out.shape[0] > 0
-    for f in range(lo, hi):
-        if not face_ok[f]:
-            continue
-        c = codes[faces[f, 0]] & codes[faces[f, 1]] & codes[faces[f, 2]]
-        for v in range(n_views):
-            if ((c >> (5 * v)) & 31) == 0:
-                if write:
-                    out[at[v]] = f
-                at[v] += 1
+    while True:
+        part = threads.claim(counter)
+        if part >= n_parts:
+            return
+        for i in range(min(V, part * per), min(V, (part + 1) * per)):
+            X, Y, Z, _ = _vertex(vertices, i, ox, oy, oz, R)
+            all_codes = 0
+            for v in range(R_faces.shape[0]):
+                F = R_faces[v]
+                Xv = F[0, 0] * X + F[0, 1] * Y + F[0, 2] * Z
+                Yv = F[1, 0] * X + F[1, 1] * Y + F[1, 2] * Z
+                Zv = F[2, 0] * X + F[2, 1] * Y + F[2, 2] * Z
+                all_codes |= _outcode(Xv, Yv, Zv, abs(Xv) + abs(Yv) + abs(Zv), planes, v) << (5 * v)
+            codes[i] = all_codes
 
 
 def cull_faces_views(vertices, origin, faces, face_ok, R, views, n_parts=16):
@@ -599,7 +556,8 @@ def cull_faces_views(vertices, origin, faces, face_ok, R, views, n_parts=16):
     planes = np.ascontiguousarray(np.stack([
         frustum_planes(float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2]), rect)
         for _, K, rect in views]))
-    codes = _vertex_outcodes_views(vertices, np.ascontiguousarray(origin, dtype=np.float64),
-                                   np.ascontiguousarray(R, dtype=np.float64), R_faces, planes, n_parts)
-    starts, ids = _faces_not_culled_views(faces, face_ok, codes, len(views), n_parts)
+    codes = np.zeros(vertices.shape[0], np.int64)
+    threads.run(_vertex_outcodes_views, n_parts, vertices, np.ascontiguousarray(origin, dtype=np.float64),
+                np.ascontiguousarray(R, dtype=np.float64), R_faces, planes, codes)
+    starts, ids = _faces_not_culled(faces, face_ok, codes, len(views), n_parts)
     return [ids[starts[v]:starts[v + 1]] for v in range(len(views))]

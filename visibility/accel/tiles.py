@@ -41,12 +41,13 @@ import math
 import time
 
 import numpy as np
-from numba import njit, parallel_chunksize, prange
+from numba import njit
 
 from calib.rays import cam_to_world, normalized_to_ray, pixel_to_normalized
 
 from ..kernels.methods import DEFAULT_METHOD, dtype_of, method_code, method_hit
 from ..kernels.mt import intersect
+from . import threads
 from .binning import bin_faces, sub_index
 from .frustum import cull_faces, face_regions, pretest
 from .views import pinhole_rect, scattered_pixels
@@ -268,9 +269,9 @@ def _write_tile_misses(tx, ty, tw, th, width, out_f, out_t, out_depth, out_bary)
             _write_miss((ty + j) * width + tx + i, out_f, out_t, out_depth, out_bary)
 
 
-@njit(cache=True, parallel=True)
-def cast_pinhole_tiles(verts, origin, faces, cand, box, zmin, lines, cell_start, cell_items, nx, ny, width, height,
-                       fx, skew, cx, fy, cy, R, cull_back, out_f, out_t, out_depth, out_bary):
+@threads.loop_kernel
+def cast_pinhole_tiles(counter, verts, origin, faces, cand, box, zmin, lines, cell_start, cell_items, nx, ny, width,
+                       height, fx, skew, cx, fy, cy, R, cull_back, out_f, out_t, out_depth, out_bary):
     """Pinhole views: cells are TILE x TILE pixel tiles; each face visits the pixels inside its box.
 
     ``verts`` are world vertices, made relative to ``origin`` on the fly; ``cand`` maps the candidate
@@ -280,10 +281,13 @@ def cast_pinhole_tiles(verts, origin, faces, cand, box, zmin, lines, cell_start,
     """
     max_list = _longest_run(cell_start)
     ox, oy, oz = origin[0], origin[1], origin[2]
-    for row in prange(ny):
-        bt, bf, bu, bv, rd = _hit_buffers(TILE * TILE)
-        lst = np.empty(max_list, np.int32)
-        lst_zmin = np.empty(max_list)
+    bt, bf, bu, bv, rd = _hit_buffers(TILE * TILE)
+    lst = np.empty(max_list, np.int32)
+    lst_zmin = np.empty(max_list)
+    while True:
+        row = threads.claim(counter)  # tile rows one at a time: their costs differ widely
+        if row >= ny:
+            return
         ty = row * TILE
         th = min(TILE, height - ty)
         for col in range(nx):
@@ -347,9 +351,9 @@ def _write_cell_rays(pix_list, p0, npix, bt, bf, bu, bv, dfac, out_f, out_t, out
             _write(pix_list[p0 + q], bf[q], bt[q], bu[q], bv[q], dfac[q], out_f, out_t, out_depth, out_bary)
 
 
-@njit(cache=True, parallel=True)
-def cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, cell_start, cell_items, pix_start, pix_list,
-                         x0, y0, cell, nx, cell_sub, sub_base, sub_start, cell_uv, cell_xy, cell_dcam, cell_zview,
+@threads.loop_kernel
+def cast_scattered_cells(counter, verts, origin, faces, cand, box, zmin, lines, cell_start, cell_items, pix_start,
+                         pix_list, x0, y0, cell, nx, cell_sub, sub_base, sub_start, cell_uv, cell_xy, cell_dcam, cell_zview,
                          cell_dfac, from_dirs, R, cull_back, out_f, out_t, out_depth, out_bary):
     """Scattered views: cells on the view's undistorted plane, each with its own pixels; a face is tested at
     the cell's pixels whose undistorted coordinates lie in its box, read row by row from the sub-cells the
@@ -365,11 +369,14 @@ def cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, cell_star
     max_pix = _longest_run(pix_start)
     n_chunks = (n_cells + CELLS_PER_CHUNK - 1) // CELLS_PER_CHUNK
     ox, oy, oz = origin[0], origin[1], origin[2]
-    for chunk in prange(n_chunks):
-        bt, bf, bu, bv, rd = _hit_buffers(max_pix)
-        dfac = np.empty(max_pix)
-        lst = np.empty(max_list, np.int32)
-        keys = np.empty(max_list, np.int64)
+    bt, bf, bu, bv, rd = _hit_buffers(max_pix)
+    dfac = np.empty(max_pix)
+    lst = np.empty(max_list, np.int32)
+    keys = np.empty(max_list, np.int64)
+    while True:
+        chunk = threads.claim(counter)
+        if chunk >= n_chunks:
+            return
         for c in range(chunk * CELLS_PER_CHUNK, min(n_cells, (chunk + 1) * CELLS_PER_CHUNK)):
             s0 = cell_start[c]
             s1 = cell_start[c + 1]
@@ -436,18 +443,21 @@ def ray_sources(sp):
 # same, so the chart compares kernels only.
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def cast_pinhole_tiles_method(verts, verts_cam, faces, cand, box, zmin, lines, cell_start, cell_items, nx, ny,
+@threads.loop_kernel
+def cast_pinhole_tiles_method(counter, verts, verts_cam, faces, cand, box, zmin, lines, cell_start, cell_items, nx, ny,
                               width, height, fx, skew, cx, fy, cy, R, cull_back, code,
                               out_f, out_t, out_depth, out_bary):
     """``cast_pinhole_tiles`` with the method ``code``; ``verts``/``verts_cam`` (world axes / camera frame,
     relative to the centre) in the method's precision, which the rays are rounded to as well."""
     max_list = _longest_run(cell_start)
-    for row in prange(ny):
-        bt, bf, bu, bv, rd = _hit_buffers(TILE * TILE)
-        rf = np.empty((TILE * TILE, 6), verts.dtype)
-        lst = np.empty(max_list, np.int32)
-        lst_zmin = np.empty(max_list)
+    bt, bf, bu, bv, rd = _hit_buffers(TILE * TILE)
+    rf = np.empty((TILE * TILE, 6), verts.dtype)
+    lst = np.empty(max_list, np.int32)
+    lst_zmin = np.empty(max_list)
+    while True:
+        row = threads.claim(counter)
+        if row >= ny:
+            return
         ty = row * TILE
         th = min(TILE, height - ty)
         for col in range(nx):
@@ -493,19 +503,22 @@ def cast_pinhole_tiles_method(verts, verts_cam, faces, cand, box, zmin, lines, c
             _write_tile(tx, ty, tw, th, width, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def cast_scattered_cells_method(verts, verts_cam, faces, cand, box, zmin, lines, cell_start, cell_items, pix_start,
-                                pix_list, cell_uv, cell_xy, R, cull_back, code, out_f, out_t, out_depth, out_bary):
+@threads.loop_kernel
+def cast_scattered_cells_method(counter, verts, verts_cam, faces, cand, box, zmin, lines, cell_start, cell_items,
+                                pix_start, pix_list, cell_uv, cell_xy, R, cull_back, code, out_f, out_t, out_depth, out_bary):
     """``cast_scattered_cells`` with the method ``code`` (see ``cast_pinhole_tiles_method``)."""
     n_cells = cell_start.shape[0] - 1
     max_list = _longest_run(cell_start)
     max_pix = _longest_run(pix_start)
     n_chunks = (n_cells + CELLS_PER_CHUNK - 1) // CELLS_PER_CHUNK
-    for chunk in prange(n_chunks):
-        bt, bf, bu, bv, rd = _hit_buffers(max_pix)
-        rf = np.empty((max_pix, 6), verts.dtype)
-        lst = np.empty(max_list, np.int32)
-        keys = np.empty(max_list, np.int64)
+    bt, bf, bu, bv, rd = _hit_buffers(max_pix)
+    rf = np.empty((max_pix, 6), verts.dtype)
+    lst = np.empty(max_list, np.int32)
+    keys = np.empty(max_list, np.int64)
+    while True:
+        chunk = threads.claim(counter)
+        if chunk >= n_chunks:
+            return
         for c in range(chunk * CELLS_PER_CHUNK, min(n_cells, (chunk + 1) * CELLS_PER_CHUNK)):
             s0 = cell_start[c]
             s1 = cell_start[c + 1]
@@ -653,12 +666,12 @@ def cast_camera(verts, faces, face_ok, R, K, width, height, xy=None, valid=None,
         start, cell_items = bin_faces(box, keep, lines, -0.5, -0.5, float(TILE), nx, ny)
         clock.lap("bin")
         if default:
-            cast_pinhole_tiles(verts, origin, faces, cand, box, zmin, lines, start, cell_items, nx, ny, width, height,
-                               fx, skew, cx, fy, cy, R, cull_back, out_f, out_t, out_depth, out_bary)
+            threads.run(cast_pinhole_tiles, verts, origin, faces, cand, box, zmin, lines, start, cell_items, nx, ny,
+                        width, height, fx, skew, cx, fy, cy, R, cull_back, out_f, out_t, out_depth, out_bary)
         else:
-            cast_pinhole_tiles_method(verts_m, verts_cam_m, faces, cand, box, zmin, lines, start, cell_items, nx, ny,
-                                      width, height, fx, skew, cx, fy, cy, R, cull_back, code,
-                                      out_f, out_t, out_depth, out_bary)
+            threads.run(cast_pinhole_tiles_method, verts_m, verts_cam_m, faces, cand, box, zmin, lines, start,
+                        cell_items, nx, ny, width, height, fx, skew, cx, fy, cy, R, cull_back, code,
+                        out_f, out_t, out_depth, out_bary)
         clock.lap("loop")
         path = "tiles/pinhole"
     else:
@@ -677,17 +690,16 @@ def cast_camera(verts, faces, face_ok, R, K, width, height, xy=None, valid=None,
             start, cell_items = bin_faces(box, keep, lines, sp.x0, sp.y0, sp.cell, sp.nx, sp.ny)
             pstart, plist = sp.pix_start, sp.pix_list
             clock.lap("bin")
-            with parallel_chunksize(1):  # chunks of consecutive cells, handed out one at a time
-                if default:
-                    cast_scattered_cells(verts, origin, faces, cand, box, zmin, lines, start, cell_items, pstart,
-                                         plist, sp.x0, sp.y0, sp.cell, sp.nx, sp.cell_sub, sp.sub_base, sp.sub_start,
-                                         sp.cell_uv,
-                                         *ray_sources(sp), R if camera_R is None else camera_R, cull_back,
-                                         out_f, out_t, out_depth, out_bary)
-                else:
-                    cast_scattered_cells_method(verts_m, verts_cam_m, faces, cand, box, zmin, lines, start,
-                                                cell_items, pstart, plist, sp.cell_uv, sp.cell_xy, R, cull_back,
-                                                code, out_f, out_t, out_depth, out_bary)
+            # cells CELLS_PER_CHUNK consecutive ones at a time, the chunks claimed one at a time
+            if default:
+                threads.run(cast_scattered_cells, verts, origin, faces, cand, box, zmin, lines, start, cell_items,
+                            pstart, plist, sp.x0, sp.y0, sp.cell, sp.nx, sp.cell_sub, sp.sub_base, sp.sub_start,
+                            sp.cell_uv, *ray_sources(sp), R if camera_R is None else camera_R, cull_back,
+                            out_f, out_t, out_depth, out_bary)
+            else:
+                threads.run(cast_scattered_cells_method, verts_m, verts_cam_m, faces, cand, box, zmin, lines,
+                            start, cell_items, pstart, plist, sp.cell_uv, sp.cell_xy, R, cull_back, code,
+                            out_f, out_t, out_depth, out_bary)
             clock.lap("loop")
         path = "tiles/distorted" if sp.cell_dcam is None else "tiles/directions"
     stats = {"path": path, "method": method, "precision": precision, "faces_in_view": int(keep.sum()),
