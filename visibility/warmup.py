@@ -2,11 +2,11 @@
 engine's kernels are being compiled, once.
 
 numba compiles each kernel the first time it is called and keeps it in its cache (``NUMBA_CACHE_DIR``, or
-``__pycache__`` beside the sources), so only the first run pays: about 20 s for the demo on two
-cores, against a second or so once cached. ``CompileNotice`` listens for numba's ``numba:compile`` event,
-which fires only when a kernel is really compiled (a cache hit loads it without the event), and writes
-``COMPILE_MESSAGE`` once, before the first view is written. ``scripts/bench_first_run.py`` measures a cold
-and a warm run and lists the kernels a cold run compiles.
+``__pycache__`` beside the sources), so only the first run pays: about 30 s for the demo on two cores (17 s
+to its first view), against a second or so once cached. ``CompileNotice`` listens for numba's
+``numba:compile`` event, which fires only when a kernel is really compiled (a cache hit loads it without the
+event), and writes ``COMPILE_MESSAGE`` once, before the first view is written.
+``scripts/bench_first_run.py`` measures a cold and a warm run and lists the kernels a cold run compiles.
 
 numba compiles on one core. When the first view's loop kernel is not in the cache yet,
 ``compile_first_view`` splits that view's compile in two: a helper process compiles the loop kernel

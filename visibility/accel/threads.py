@@ -11,7 +11,8 @@ kernels of a view (culling, face regions, binning) lost 2-3 s each to their ``pr
 another Python thread holds it, such as a batch's writers).
 
 Which thread takes which part never changes a bit of the output: each part writes its own elements.
-The BVH's own loops (build, ``cast_rays``) stay ``prange`` loops: no default run's first view needs them.
+The BVH's loops (its build, ``cast_rays``, the per-camera BVH path) stay ``prange`` loops: no default run's first
+view needs them.
 """
 
 from __future__ import annotations
