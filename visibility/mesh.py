@@ -74,13 +74,11 @@ def _zero_area(vertices, faces):
 
 @threads.loop_kernel
 def _zero_area_parts(counter, n_parts, vertices, faces, out):
-    F = faces.shape[0]
-    per = (F + n_parts - 1) // n_parts
     while True:
-        part = threads.claim(counter)
-        if part >= n_parts:
+        part, lo, hi = threads.claim_range(counter, faces.shape[0], n_parts)
+        if part < 0:
             return
-        for f in range(min(F, part * per), min(F, (part + 1) * per)):
+        for f in range(lo, hi):
             a = vertices[faces[f, 0]]
             b = vertices[faces[f, 1]]
             c = vertices[faces[f, 2]]

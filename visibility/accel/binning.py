@@ -64,13 +64,11 @@ def _bin_parts(counter, n_parts, box, keep, lines, x0, y0, cell, nx, ny, at, ite
     """The kept faces, part after part (contiguous candidates), in each cell they reach: counted into
     ``at[part, c]`` when ``items`` is empty (the counting pass), else written at ``items[at[part, c]]`` on."""
     write = items.shape[0] > 0
-    M = box.shape[0]
-    per = (M + n_parts - 1) // n_parts
     while True:
-        part = threads.claim(counter)
-        if part >= n_parts:
+        part, lo, hi = threads.claim_range(counter, box.shape[0], n_parts)
+        if part < 0:
             return
-        for m in range(part * per, min(M, (part + 1) * per)):
+        for m in range(lo, hi):
             if not keep[m]:
                 continue
             i0, i1, j0, j1 = _cell_range(box, m, x0, y0, cell, nx, ny)

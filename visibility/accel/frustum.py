@@ -222,21 +222,19 @@ def face_regions(vertices, origin, faces, candidates, face_ok, R, fx, skew, cx, 
     threads.run(_face_regions_parts, PARTS_PER_THREAD * threads.n_threads(), vertices,
                 np.ascontiguousarray(origin, dtype=np.float64), faces, candidates, face_ok,
                 np.ascontiguousarray(R, dtype=np.float64), float(fx), float(skew), float(cx), float(fy), float(cy),
-                np.ascontiguousarray(rect, dtype=np.float64), bool(cull_back), bool(pixel_grid), box, zmin, keep, lines)
+                np.ascontiguousarray(rect, dtype=np.float64), bool(cull_back), bool(pixel_grid),
+                box, zmin, keep, lines)
     return box, zmin, keep, lines
 
 
 @threads.loop_kernel
 def _face_regions_parts(counter, n_parts, vertices, origin, faces, candidates, face_ok, R, fx, skew, cx, fy, cy,
                         rect, cull_back, pixel_grid, box, zmin, keep, lines):
-    M = candidates.shape[0]
-    per = (M + n_parts - 1) // n_parts
     while True:
-        part = threads.claim(counter)
-        if part >= n_parts:
+        part, lo, hi = threads.claim_range(counter, candidates.shape[0], n_parts)
+        if part < 0:
             return
-        lo = min(M, part * per)
-        _face_regions_range(lo, min(M, lo + per), vertices, origin, faces, candidates, face_ok, R, fx, skew, cx,
+        _face_regions_range(lo, hi, vertices, origin, faces, candidates, face_ok, R, fx, skew, cx,
                             fy, cy, rect, cull_back, pixel_grid, box, zmin, keep, lines)
 
 
@@ -409,14 +407,12 @@ def rect_outside(lines, m, x0, x1, y0, y1):
 @threads.loop_kernel
 def _vertex_outcodes(counter, n_parts, vertices, origin, R, planes, codes):
     """Per vertex, its ``_outcode`` against the view's ``planes`` (1, 4, 4), into ``codes``."""
-    V = vertices.shape[0]
-    per = (V + n_parts - 1) // n_parts
     ox, oy, oz = origin[0], origin[1], origin[2]
     while True:
-        part = threads.claim(counter)
-        if part >= n_parts:
+        part, lo, hi = threads.claim_range(counter, vertices.shape[0], n_parts)
+        if part < 0:
             return
-        for i in range(min(V, part * per), min(V, (part + 1) * per)):
+        for i in range(lo, hi):
             X, Y, Z, a = _vertex(vertices, i, ox, oy, oz, R)
             codes[i] = _outcode(X, Y, Z, a, planes, 0)
 
@@ -443,14 +439,12 @@ def _not_culled_parts(counter, n_parts, faces, face_ok, codes, n_views, at, out)
     """The faces each view keeps, part after part of the faces: counted into ``at[part, v]`` when ``out`` is
     empty (the counting pass), else written at ``out[at[part, v]]`` on. View v's outcode is bits 5v to
     5v + 4 of ``codes``."""
-    F = faces.shape[0]
-    per = (F + n_parts - 1) // n_parts
     write = out.shape[0] > 0
     while True:
-        part = threads.claim(counter)
-        if part >= n_parts:
+        part, lo, hi = threads.claim_range(counter, faces.shape[0], n_parts)
+        if part < 0:
             return
-        for f in range(min(F, part * per), min(F, (part + 1) * per)):
+        for f in range(lo, hi):
             if not face_ok[f]:
                 continue
             c = np.int64(codes[faces[f, 0]] & codes[faces[f, 1]] & codes[faces[f, 2]])
@@ -525,14 +519,12 @@ def cull_faces(vertices, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect, 
 def _vertex_outcodes_views(counter, n_parts, vertices, origin, R, R_faces, planes, codes):
     """(V,) int64 into ``codes``: ``_vertex_outcodes`` of every view, view k's 5 bits from bit 5k on (at most
     6 views), the views' rotations ``R_faces[k] @ R`` and planes ``planes[k]``."""
-    V = vertices.shape[0]
-    per = (V + n_parts - 1) // n_parts
     ox, oy, oz = origin[0], origin[1], origin[2]
     while True:
-        part = threads.claim(counter)
-        if part >= n_parts:
+        part, lo, hi = threads.claim_range(counter, vertices.shape[0], n_parts)
+        if part < 0:
             return
-        for i in range(min(V, part * per), min(V, (part + 1) * per)):
+        for i in range(lo, hi):
             X, Y, Z, _ = _vertex(vertices, i, ox, oy, oz, R)
             all_codes = 0
             for v in range(R_faces.shape[0]):

@@ -65,6 +65,17 @@ def claim(counter):
     return _fetch_add(counter)
 
 
+@njit(cache=True, inline="always")
+def claim_range(counter, n, n_parts):
+    """The next of ``n_parts`` equal contiguous parts of ``range(n)``: (part, lo, hi), or (-1, 0, 0) when
+    every part is taken."""
+    part = _fetch_add(counter)
+    if part >= n_parts:
+        return -1, 0, 0
+    per = (n + n_parts - 1) // n_parts
+    return part, min(n, part * per), min(n, (part + 1) * per)
+
+
 def loop_kernel(py_func):
     """Decorator: ``py_func`` compiled as a loop kernel (``LOOP_OPTIONS``), to be run by ``run``."""
     return njit(**LOOP_OPTIONS)(py_func)
@@ -79,6 +90,8 @@ def _executor(workers: int) -> ThreadPoolExecutor:
     global _pool, _pool_workers
     with _pool_lock:
         if _pool is None or _pool_workers < workers:
+            if _pool is not None:
+                _pool.shutdown(wait=False)  # its threads finish their tasks, then exit
             _pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="visibility-loop")
             _pool_workers = workers
         return _pool
@@ -92,7 +105,8 @@ def run(loop, *args) -> None:
     if threads == 1:
         loop(counter, *args)
         return
-    futures = [_executor(threads - 1).submit(loop, counter, *args) for _ in range(threads - 1)]
+    pool = _executor(threads - 1)
+    futures = [pool.submit(loop, counter, *args) for _ in range(threads - 1)]
     try:
         loop(counter, *args)
     finally:

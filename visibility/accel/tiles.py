@@ -353,8 +353,8 @@ def _write_cell_rays(pix_list, p0, npix, bt, bf, bu, bv, dfac, out_f, out_t, out
 
 @threads.loop_kernel
 def cast_scattered_cells(counter, verts, origin, faces, cand, box, zmin, lines, cell_start, cell_items, pix_start,
-                         pix_list, x0, y0, cell, nx, cell_sub, sub_base, sub_start, cell_uv, cell_xy, cell_dcam, cell_zview,
-                         cell_dfac, from_dirs, R, cull_back, out_f, out_t, out_depth, out_bary):
+                         pix_list, x0, y0, cell, nx, cell_sub, sub_base, sub_start, cell_uv, cell_xy, cell_dcam,
+                         cell_zview, cell_dfac, from_dirs, R, cull_back, out_f, out_t, out_depth, out_bary):
     """Scattered views: cells on the view's undistorted plane, each with its own pixels; a face is tested at
     the cell's pixels whose undistorted coordinates lie in its box, read row by row from the sub-cells the
     box meets (``binning.sort_pixels_into_cells``: the grid's origin ``x0, y0``, ``cell`` and ``nx``, and
@@ -444,8 +444,8 @@ def ray_sources(sp):
 
 
 @threads.loop_kernel
-def cast_pinhole_tiles_method(counter, verts, verts_cam, faces, cand, box, zmin, lines, cell_start, cell_items, nx, ny,
-                              width, height, fx, skew, cx, fy, cy, R, cull_back, code,
+def cast_pinhole_tiles_method(counter, verts, verts_cam, faces, cand, box, zmin, lines, cell_start, cell_items,
+                              nx, ny, width, height, fx, skew, cx, fy, cy, R, cull_back, code,
                               out_f, out_t, out_depth, out_bary):
     """``cast_pinhole_tiles`` with the method ``code``; ``verts``/``verts_cam`` (world axes / camera frame,
     relative to the centre) in the method's precision, which the rays are rounded to as well."""
@@ -505,7 +505,8 @@ def cast_pinhole_tiles_method(counter, verts, verts_cam, faces, cand, box, zmin,
 
 @threads.loop_kernel
 def cast_scattered_cells_method(counter, verts, verts_cam, faces, cand, box, zmin, lines, cell_start, cell_items,
-                                pix_start, pix_list, cell_uv, cell_xy, R, cull_back, code, out_f, out_t, out_depth, out_bary):
+                                pix_start, pix_list, cell_uv, cell_xy, R, cull_back, code, out_f, out_t, out_depth,
+                                out_bary):
     """``cast_scattered_cells`` with the method ``code`` (see ``cast_pinhole_tiles_method``)."""
     n_cells = cell_start.shape[0] - 1
     max_list = _longest_run(cell_start)
