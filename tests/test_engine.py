@@ -412,6 +412,23 @@ def test_scattered_cell_sort_is_by_depth_bucket_and_stable_on_both_sides_of_the_
     assert np.all(np.diff([tiles.depth_bucket(x) for x in z]) >= 0)
 
 
+@settings(max_examples=60, deadline=None)
+@given(keys=st.lists(st.integers(-3, 40), min_size=0, max_size=1500), insertion_max=st.sampled_from([0, 5, 48, 256]),
+       as_float=st.booleans())
+def test_listed_sort_is_numpys_stable_argsort(keys, insertion_max, as_float):
+    """``_sort_listed`` puts a list and its keys in the order of numpy's stable argsort of the keys, through
+    insertion alone or through the merges of any number of runs (odd and even pass counts)."""
+    keys = np.array(keys, dtype=np.float64 if as_float else np.int64)
+    n = len(keys)
+    lst = np.arange(100, 100 + n + 2, dtype=np.int32)
+    work_keys = np.concatenate([keys, np.zeros(2, keys.dtype)])
+    expect = np.argsort(keys, kind="stable")
+    tiles._sort_listed(lst, work_keys, n, insertion_max)
+    assert np.array_equal(lst[:n], 100 + expect)
+    assert np.array_equal(work_keys[:n], keys[expect])
+    assert lst[n:].tolist() == [100 + n, 101 + n]  # beyond n untouched
+
+
 def test_depth_bucket_steps():
     """Buckets of 2^(e-1) <= z < 2^e: DEPTH_BUCKETS_PER_OCTAVE equal steps, exact at their edges."""
     q = tiles.DEPTH_BUCKETS_PER_OCTAVE

@@ -59,6 +59,8 @@ TILE_FULL_CHECK = 4
 #: (``_sort_tile``); longer ones by merge sort, to stay O(n log n).
 SORT_INSERTION_MAX = 48
 TILE_INSERTION_MAX = 256
+#: Runs sorted by insertion before a longer list's merges (``_sort_listed``).
+MERGE_RUN = 32
 #: Consecutive cells a thread of the scattered loop takes at a time.
 CELLS_PER_CHUNK = 16
 
@@ -84,27 +86,59 @@ def depth_bucket(z):
     return DEPTH_BUCKETS_PER_OCTAVE * e + int((mant - 0.5) * (2 * DEPTH_BUCKETS_PER_OCTAVE))
 
 
-@njit(cache=True, inline="always")
-def _sort_listed(lst, keys, n, insertion_max):
-    """Sort ``lst[:n]`` and ``keys[:n]`` together by key, stably: by insertion up to ``insertion_max``
-    items, by merge sort beyond (O(n log n))."""
-    if n > insertion_max:
-        order = np.argsort(keys[:n], kind="mergesort")
-        sorted_lst = lst[:n][order]
-        sorted_keys = keys[:n][order]
-        lst[:n] = sorted_lst
-        keys[:n] = sorted_keys
-        return
-    for i in range(1, n):
+@njit(cache=True)
+def _insertion_sort(lst, keys, lo, hi):
+    """Sort ``lst[lo:hi]`` and ``keys[lo:hi]`` together by key, stably, by insertion."""
+    for i in range(lo + 1, hi):
         f = lst[i]
         key = keys[i]
         j = i - 1
-        while j >= 0 and keys[j] > key:
+        while j >= lo and keys[j] > key:
             lst[j + 1] = lst[j]
             keys[j + 1] = keys[j]
             j -= 1
         lst[j + 1] = f
         keys[j + 1] = key
+
+
+@njit(cache=True)
+def _sort_listed(lst, keys, n, insertion_max):
+    """Sort ``lst[:n]`` and ``keys[:n]`` together by key, stably: by insertion up to ``insertion_max``
+    items; beyond, a bottom-up merge sort (O(n log n)) of runs of ``MERGE_RUN`` sorted by insertion.
+
+    Written out rather than ``np.argsort(kind="mergesort")`` and two gathers: as fast here, and numba
+    compiles numpy's sort once per key type in about a second each, on the first run's critical path."""
+    if n <= insertion_max:
+        _insertion_sort(lst, keys, 0, n)
+        return
+    for lo in range(0, n, MERGE_RUN):
+        _insertion_sort(lst, keys, lo, min(lo + MERGE_RUN, n))
+    src_lst, src_keys = lst, keys
+    dst_lst, dst_keys = np.empty(n, lst.dtype), np.empty(n, keys.dtype)
+    width = MERGE_RUN
+    in_scratch = False
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid = min(lo + width, n)
+            hi = min(lo + 2 * width, n)
+            i, j = lo, mid
+            for o in range(lo, hi):
+                # the left run wins ties: stable
+                if j >= hi or (i < mid and not (src_keys[j] < src_keys[i])):
+                    dst_lst[o] = src_lst[i]
+                    dst_keys[o] = src_keys[i]
+                    i += 1
+                else:
+                    dst_lst[o] = src_lst[j]
+                    dst_keys[o] = src_keys[j]
+                    j += 1
+        src_lst, dst_lst = dst_lst, src_lst
+        src_keys, dst_keys = dst_keys, src_keys
+        in_scratch = not in_scratch
+        width *= 2
+    if in_scratch:
+        lst[:n] = src_lst[:n]
+        keys[:n] = src_keys[:n]
 
 
 @njit(cache=True)
