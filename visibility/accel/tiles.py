@@ -60,7 +60,7 @@ TILE_FULL_CHECK = 4
 SORT_INSERTION_MAX = 48
 TILE_INSERTION_MAX = 256
 #: Runs sorted by insertion before a longer list's merges (``_sort_listed``).
-MERGE_RUN = 32
+MERGE_RUN = 16
 #: Consecutive cells a thread of the scattered loop takes at a time.
 CELLS_PER_CHUNK = 16
 
@@ -86,7 +86,7 @@ def depth_bucket(z):
     return DEPTH_BUCKETS_PER_OCTAVE * e + int((mant - 0.5) * (2 * DEPTH_BUCKETS_PER_OCTAVE))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _insertion_sort(lst, keys, lo, hi):
     """Sort ``lst[lo:hi]`` and ``keys[lo:hi]`` together by key, stably, by insertion."""
     for i in range(lo + 1, hi):
@@ -101,13 +101,14 @@ def _insertion_sort(lst, keys, lo, hi):
         keys[j + 1] = key
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sort_listed(lst, keys, n, insertion_max):
     """Sort ``lst[:n]`` and ``keys[:n]`` together by key, stably: by insertion up to ``insertion_max``
     items; beyond, a bottom-up merge sort (O(n log n)) of runs of ``MERGE_RUN`` sorted by insertion.
 
-    Written out rather than ``np.argsort(kind="mergesort")`` and two gathers: as fast here, and numba
-    compiles numpy's sort once per key type in about a second each, on the first run's critical path."""
+    Written out rather than ``np.argsort(kind="mergesort")`` and two gathers: as fast on 300 to 4,000
+    items (runs of 16, as numpy's 20), and numba compiles numpy's sort in 1-3 s per key type, on the first
+    run's critical path (slice assignments cost as much again: the copies are loops)."""
     if n <= insertion_max:
         _insertion_sort(lst, keys, 0, n)
         return
@@ -121,24 +122,42 @@ def _sort_listed(lst, keys, n, insertion_max):
         for lo in range(0, n, 2 * width):
             mid = min(lo + width, n)
             hi = min(lo + 2 * width, n)
-            i, j = lo, mid
-            for o in range(lo, hi):
-                # the left run wins ties: stable
-                if j >= hi or (i < mid and not (src_keys[j] < src_keys[i])):
-                    dst_lst[o] = src_lst[i]
-                    dst_keys[o] = src_keys[i]
-                    i += 1
-                else:
+            if mid < hi and not (src_keys[mid] < src_keys[mid - 1]):
+                for k in range(lo, hi):  # the two runs are in order already
+                    dst_lst[k] = src_lst[k]
+                    dst_keys[k] = src_keys[k]
+                continue
+            i, j, o = lo, mid, lo
+            while i < mid and j < hi:
+                key_i = src_keys[i]
+                key_j = src_keys[j]
+                if key_j < key_i:  # ties take the left run: stable
                     dst_lst[o] = src_lst[j]
-                    dst_keys[o] = src_keys[j]
+                    dst_keys[o] = key_j
                     j += 1
+                else:
+                    dst_lst[o] = src_lst[i]
+                    dst_keys[o] = key_i
+                    i += 1
+                o += 1
+            while i < mid:
+                dst_lst[o] = src_lst[i]
+                dst_keys[o] = src_keys[i]
+                i += 1
+                o += 1
+            while j < hi:
+                dst_lst[o] = src_lst[j]
+                dst_keys[o] = src_keys[j]
+                j += 1
+                o += 1
         src_lst, dst_lst = dst_lst, src_lst
         src_keys, dst_keys = dst_keys, src_keys
         in_scratch = not in_scratch
         width *= 2
     if in_scratch:
-        lst[:n] = src_lst[:n]
-        keys[:n] = src_keys[:n]
+        for i in range(n):
+            lst[i] = src_lst[i]
+            keys[i] = src_keys[i]
 
 
 @njit(cache=True)
