@@ -71,3 +71,28 @@ print("ok")
     res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600,
                          cwd=str(Path(__file__).resolve().parents[1]))
     assert res.returncode == 0 and res.stdout.strip().endswith("ok"), res.stderr[-2000:]
+
+
+def test_the_helper_imports_this_copy_of_the_package_whatever_the_working_directory(tmp_path):
+    """A run started in a directory that holds another ``visibility`` package (a source checkout beside an
+    installed copy): the helper still compiles this copy's loop kernel, the one this process loads.
+    (``python -c`` puts the working directory first on the path, so the helper would import the other.)"""
+    decoy = tmp_path / "checkout" / "visibility"
+    decoy.mkdir(parents=True)
+    (decoy / "__init__.py").write_text("raise ImportError('the decoy package was imported')\n")
+    root = str(Path(__file__).resolve().parents[1])
+    code = f"""
+import sys
+sys.path.insert(0, {root!r})
+from visibility import warmup
+from visibility.accel import tiles
+assert not warmup.is_cached(tiles.cast_pinhole_tiles)
+assert warmup.compile_first_view("pinhole")
+assert warmup.is_cached(tiles.cast_pinhole_tiles), "the helper did not fill the cache"
+print("ok")
+"""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env.pop("PYTHONPATH", None)
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600,
+                         cwd=str(tmp_path / "checkout"))
+    assert res.returncode == 0 and res.stdout.strip().endswith("ok"), res.stdout[-500:] + res.stderr[-2000:]

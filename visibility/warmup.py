@@ -137,13 +137,14 @@ def compile_first_view(kind: str) -> bool:
     while this one compiles the set-up kernels (see the module's docstring). Returns whether it did."""
     if is_cached(_loop_kernel(kind)):
         return False
-    env = dict(os.environ)
-    root = str(Path(__file__).resolve().parents[1])  # the helper imports this very copy of the package
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    # The helper imports this very copy of the package, first on its path: numba's cache is keyed by the
+    # source file, so a copy found elsewhere (``python -c`` puts the working directory first, which may be
+    # a source checkout beside an installed package) would fill the cache for nothing.
+    root = str(Path(__file__).resolve().parents[1])
     try:
-        helper = subprocess.Popen([sys.executable, "-c", f"from visibility.warmup import compile_loop; "
-                                   f"compile_loop({kind!r})"], env=env, stdin=subprocess.DEVNULL,
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        helper = subprocess.Popen([sys.executable, "-c", f"import sys; sys.path.insert(0, {root!r}); "
+                                   f"from visibility.warmup import compile_loop; compile_loop({kind!r})"],
+                                  stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except OSError:
         return False  # no helper: the view compiles everything here, as before
     try:
