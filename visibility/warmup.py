@@ -2,7 +2,7 @@
 engine's kernels are being compiled, once.
 
 numba compiles each kernel the first time it is called and keeps it in its cache (``NUMBA_CACHE_DIR``, or
-``__pycache__`` beside the sources), so only the first run pays: about 30 s for the demo on two cores (17 s
+``__pycache__`` beside the sources), so only the first run pays: about 17 s for the demo on two cores (10 s
 to its first view), against a second or so once cached. ``CompileNotice`` listens for numba's
 ``numba:compile`` event, which fires only when a kernel is really compiled (a cache hit loads it without the
 event), and writes ``COMPILE_MESSAGE`` once, before the first view is written.
