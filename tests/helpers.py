@@ -42,17 +42,27 @@ def plain_barycentrics(o, d, tri):
 
 
 def assert_paths_agree(scene, camera, backface="count"):
-    """The tile path (culled by outcodes, without a BVH, and by the BVH's records), the per-camera BVH
-    path and ``Scene.cast_rays`` give the same face ids and the same t, bit for bit, on every pixel
+    """The tile path (culled by outcodes or by face groups, without a BVH, and by the BVH's records), the
+    per-camera BVH path and ``Scene.cast_rays`` give the same face ids and the same t, bit for bit, on every pixel
     (invalid pixels: misses). Returns the hits of the default cast."""
     from visibility import Scene
 
+    from visibility.accel.frustum import FaceGroups
+
     o, d, valid = camera.pixel_rays()
-    without_bvh = Scene(scene.mesh, bvh="never").cast(camera, backface=backface)
-    assert without_bvh.stats["culled_by"] in ("outcodes", "none")
+    by_outcodes = Scene(scene.mesh, bvh="never")
+    by_outcodes._face_groups, by_outcodes._face_groups_made = None, True
+    without_bvh = by_outcodes.cast(camera, backface=backface)
+    assert set(without_bvh.stats["culled_by"].split("/")) <= {"outcodes", "none"}
+    # culled by face groups, whatever the mesh's size and face order (the rule that enables them aside)
+    by_groups = Scene(scene.mesh, bvh="never")
+    by_groups._face_groups = FaceGroups(scene.mesh.vertices, scene.mesh.faces, by_groups.face_ok)
+    by_groups._face_groups_made = True
+    grouped = by_groups.cast(camera, backface=backface)
+    assert set(grouped.stats["culled_by"].split("/")) <= {"groups", "none"}
     rays = scene.cast_rays(o[valid], d[valid], backface=backface)
     default = scene.cast(camera, backface=backface)
-    for h in (without_bvh, default):
+    for h in (without_bvh, grouped, default):
         np.testing.assert_array_equal(h.face_id.ravel()[valid], rays.face_id)
         np.testing.assert_array_equal(h.t.ravel()[valid], rays.t)
     for path in ("tiles", "bvh"):

@@ -346,3 +346,85 @@ def test_demo_views_agree_on_both_paths():
     scene = Scene(demo_mesh())
     for cam in demo_cameras():
         assert_paths_agree(scene, cam.scaled(0.15))
+
+
+# ---------------------------------------------------------------------------------------- culling by face groups
+def test_face_group_boxes_are_the_boxes_of_their_hittable_faces():
+    """Each group's box is the float64 box of its faces that can be hit (others ignored; none: empty), and a
+    group holding a non-finite vertex of such a face is flagged (it is then always tested face by face)."""
+    rng = np.random.default_rng(3)
+    n_faces = 5 * frustum.GROUP_FACES + 7  # a last, short group
+    vertices = rng.normal(size=(400, 3)) * 1e3 + 5e6
+    faces = rng.integers(0, 400, size=(n_faces, 3)).astype(np.int32)
+    face_ok = rng.random(n_faces) > 0.2
+    face_ok[frustum.GROUP_FACES:2 * frustum.GROUP_FACES] = False  # an empty group
+    vertices[faces[3 * frustum.GROUP_FACES + 5, 1], 2] = np.nan
+    face_ok[3 * frustum.GROUP_FACES + 5] = True
+    groups = frustum.FaceGroups(vertices, faces, face_ok)
+    assert groups.boxes.shape == (6, 6)
+    for g in range(6):
+        f = np.arange(g * frustum.GROUP_FACES, min(n_faces, (g + 1) * frustum.GROUP_FACES))
+        f = f[face_ok[f]]
+        corners = vertices[faces[f]].reshape(-1, 3)
+        if len(f) == 0:
+            assert np.all(groups.boxes[g, :3] == np.inf) and np.all(groups.boxes[g, 3:] == -np.inf)
+            assert groups.finite[g]
+            continue
+        assert groups.finite[g] == np.isfinite(corners).all()
+        if groups.finite[g]:
+            np.testing.assert_array_equal(groups.boxes[g, :3], corners.min(axis=0))
+            np.testing.assert_array_equal(groups.boxes[g, 3:], corners.max(axis=0))
+    assert not groups.finite[3]
+
+
+@settings(max_examples=200, deadline=None)
+@given(lo=st.tuples(*[st.floats(-10, 10)] * 3), size=st.tuples(*[st.floats(0, 5)] * 3),
+       normals=st.lists(st.tuples(*[st.floats(-1, 1)] * 3), min_size=1, max_size=5),
+       shift=st.tuples(*[st.sampled_from([0.0, 1e6, -3.5])] * 3))
+def test_box_class_is_conservative(lo, size, normals, shift):
+    """``box_class``: a box called outside has every corner strictly outside one plane, a box called inside
+    has every corner inside every plane (corners on a plane are never called outside)."""
+    lo = np.array(lo)
+    hi = lo + np.array(size)
+    e = -np.array(shift)  # boxes in world coordinates, planes through the point ``shift``
+    lo, hi = lo + np.array(shift), hi + np.array(shift)
+    planes = np.array(normals, dtype=np.float64).reshape(-1, 3)
+    c = frustum.box_class(lo[0], lo[1], lo[2], hi[0], hi[1], hi[2], e[0], e[1], e[2], planes)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]) + e
+    values = corners @ planes.T  # (8, planes)
+    if c == frustum.BOX_OUT:
+        assert np.any(np.all(values < 0.0, axis=0))
+    elif c == frustum.BOX_IN:
+        assert np.all(values >= 0.0)
+
+
+def test_group_culling_is_used_on_a_big_mesh_in_order_only():
+    """The rule: a mesh of at least GROUP_MIN_FACES faces in a spatial order (a terrain grid) is culled by
+    groups; the same mesh with its faces shuffled, or a small one, face by face."""
+    sc = zoo.terrain(cells=320, width=64, height=48)  # 204,800 faces
+    assert len(sc.faces) >= frustum.GROUP_MIN_FACES
+    face_ok = np.ones(len(sc.faces), bool)
+    groups = frustum.FaceGroups.for_mesh(sc.vertices, sc.faces, face_ok)
+    assert groups is not None and groups.spread <= frustum.GROUP_SPREAD_MAX
+    shuffled = sc.faces[np.random.default_rng(0).permutation(len(sc.faces))]
+    assert frustum.FaceGroups.for_mesh(sc.vertices, shuffled, face_ok) is None
+    small = zoo.terrain(cells=48)
+    assert frustum.FaceGroups.for_mesh(small.vertices, small.faces, np.ones(len(small.faces), bool)) is None
+
+
+@pytest.mark.parametrize("offset", [0.0, 5e6])
+def test_a_big_terrain_culled_by_groups_gives_the_bits_of_face_by_face_culling(offset):
+    """A 204,800-face terrain, georeferenced or not: a scene without a BVH culls by groups, keeps far fewer
+    faces than the mesh has in the nadir view, and every pixel gets the bits of face-by-face culling (and of
+    every other path, ``assert_paths_agree``)."""
+    sc = zoo.terrain(cells=320, width=96, height=72)
+    shift = np.array([offset, -offset, 0.5 * offset])
+    scene = Scene((sc.vertices + shift, sc.faces), bvh="never")  # a small image: the rule would want the BVH
+    for cam in sc.cameras:
+        cam = Camera(cam.K, cam.dist, cam.model, cam.width, cam.height, R=cam.R, t=cam.t - cam.R @ shift,
+                     name=cam.name)
+        hits = scene.cast(cam)
+        assert hits.stats["culled_by"] == "groups"
+        if cam.name == "nadir":
+            assert hits.stats["faces_after_cull"] < 0.05 * len(sc.faces)
+        assert_paths_agree(scene, cam)

@@ -16,6 +16,7 @@ import numpy as np
 from .accel import central
 from .accel.views import scattered_pixels
 from .accel.bvh import BVH
+from .accel.frustum import FaceGroups
 from .hits import Hits, RayHits, face_pixel_counts
 from .kernels import methods
 from .mesh import Mesh, load_mesh
@@ -70,6 +71,8 @@ class Scene:
         self._bvh = None
         self._bvh_debt_s = 0.0
         self._grids: dict = {}
+        self._face_groups = None
+        self._face_groups_made = False
 
     @property
     def n_faces(self) -> int:
@@ -81,6 +84,15 @@ class Scene:
         if self._bvh is None:
             self._bvh = BVH(self.mesh.vertices, self.mesh.faces, self.face_ok)
         return self._bvh
+
+    @property
+    def face_groups(self):
+        """The mesh's faces in groups with one box each (``frustum.FaceGroups``), for culling the views of a
+        big mesh without a BVH; None where they would not pay. Made on first use and kept."""
+        if not self._face_groups_made:
+            self._face_groups = FaceGroups.for_mesh(self.mesh.vertices, self.mesh.faces, self.face_ok)
+            self._face_groups_made = True
+        return self._face_groups
 
     def _bvh_build_cpu_s(self) -> float:
         """An estimate of the BVH's build, CPU seconds."""
@@ -114,7 +126,7 @@ class Scene:
         for k in picks:
             cam = cameras[k]
             n_cull = central.faces_after_cull(self.mesh.vertices, self.mesh.faces, self.face_ok, cam.R, cam.K,
-                                              cam.width, cam.height, cam.center)
+                                              cam.width, cam.height, cam.center, groups=self.face_groups)
             rays = cam.width * cam.height
             if central.choose_path(n_cull, rays) == "bvh":
                 saving += self._bvh_saving_cpu_s(n_cull, rays)
@@ -160,7 +172,8 @@ class Scene:
             t1 = time.perf_counter()
             face_id, t, depth, bary, stats = central.cast_directions(
                 self.mesh.vertices, self.mesh.faces, self.face_ok, camera.R, camera.width, camera.height,
-                camera.center, views, cull_back, bvh=bvh, build_bvh=build, path=path, distance=distance)
+                camera.center, views, cull_back, bvh=bvh, build_bvh=build, path=path, distance=distance,
+                groups=None if bvh is not None else self.face_groups)
         else:
             if camera.has_distortion:
                 xy, valid, scattered = self._undistorted_grid(camera)
@@ -172,7 +185,7 @@ class Scene:
             face_id, t, depth, bary, stats = central.cast_camera(
                 self.mesh.vertices, self.mesh.faces, self.face_ok, camera.R, camera.K, camera.width,
                 camera.height, camera.center, xy, valid, cull_back, method, precision, bvh=bvh, build_bvh=build,
-                path=path, scattered=scattered)
+                path=path, scattered=scattered, groups=None if bvh is not None else self.face_groups)
         visible, counts = face_pixel_counts(face_id, self.n_faces)
         t2 = time.perf_counter()
         if stats["path_wanted"] == "bvh" and stats["path"].startswith("tiles") and self.bvh_mode == "auto":

@@ -8,7 +8,7 @@ its part of the mesh, not every face. ``count_in_view`` stops at boxes wholly in
 its children's face counts, ``subtree_counts``), for the path rule; ``faces_in_view`` lists the faces, in
 the BVH's order (neighbours in space are neighbours in the list), for the tile path.
 
-Conservative: a box is outside a plane only beyond ``PLANE_ERR`` of the plane's scale (far above the
+Conservative: a box is outside a plane only beyond ``frustum.PLANE_ERR`` of the plane's scale (far above the
 rounding of one plane value), and the records' boxes hold their faces' vertices (rounded outward), so no
 face the kernel could hit at a pixel of the view is left out. Faces the BVH leaves out (degenerate ones,
 or with non-finite vertices) are never hit on any path.
@@ -20,13 +20,11 @@ import numpy as np
 from numba import njit
 
 from .bvh import CHILD, COUNT_BITS, COUNT_MASK, WIDTH
-from .frustum import frustum_planes
+from .frustum import BOX_CROSS, BOX_IN, BOX_OUT, box_class, world_planes
 
-#: A box lies outside (inside) a plane when its nearest (farthest) corner is beyond this share of the
-#: plane's scale.
-PLANE_ERR = 1e-12
-#: Box classes.
-_OUT, _CROSS, _IN = 0, 1, 2
+#: Box classes (``frustum.box_class``; a box lies outside or inside a plane only beyond ``frustum.PLANE_ERR``
+#: of the plane's scale).
+_OUT, _CROSS, _IN = BOX_OUT, BOX_CROSS, BOX_IN
 
 
 @njit(cache=True)
@@ -53,34 +51,13 @@ def subtree_counts(reci):
 @njit(cache=True, inline="always")
 def _classify(recf, r, q, ex, ey, ez, planes):
     """Child ``q`` of record ``r`` against the planes (world normals through the centre; ``e`` = the BVH's
-    centre minus the camera centre): outside one, inside all, or crossing."""
+    centre minus the camera centre): outside one, inside all, or crossing (``frustum.box_class``)."""
     lx = np.float64(recf[r, q])
-    if not (lx <= np.float64(recf[r, 3 * WIDTH + q])):
-        return _OUT  # an empty lane
-    ly = np.float64(recf[r, WIDTH + q])
-    lz = np.float64(recf[r, 2 * WIDTH + q])
     hx = np.float64(recf[r, 3 * WIDTH + q])
-    hy = np.float64(recf[r, 4 * WIDTH + q])
-    hz = np.float64(recf[r, 5 * WIDTH + q])
-    inside = True
-    for k in range(planes.shape[0]):
-        nx, ny, nz = planes[k, 0], planes[k, 1], planes[k, 2]
-        # the corner farthest along n, and the nearest
-        fx = hx if nx >= 0.0 else lx
-        fy = hy if ny >= 0.0 else ly
-        fz = hz if nz >= 0.0 else lz
-        gx = lx if nx >= 0.0 else hx
-        gy = ly if ny >= 0.0 else hy
-        gz = lz if nz >= 0.0 else hz
-        far = nx * (fx + ex) + ny * (fy + ey) + nz * (fz + ez)
-        near = nx * (gx + ex) + ny * (gy + ey) + nz * (gz + ez)
-        scale = PLANE_ERR * (abs(nx) + abs(ny) + abs(nz)) * (max(abs(fx), abs(gx)) + max(abs(fy), abs(gy)) +
-                                                           max(abs(fz), abs(gz)) + abs(ex) + abs(ey) + abs(ez))
-        if far < -scale:
-            return _OUT
-        if near < scale:
-            inside = False
-    return _IN if inside else _CROSS
+    if not (lx <= hx):
+        return _OUT  # an empty lane
+    return box_class(lx, np.float64(recf[r, WIDTH + q]), np.float64(recf[r, 2 * WIDTH + q]), hx,
+                     np.float64(recf[r, 4 * WIDTH + q]), np.float64(recf[r, 5 * WIDTH + q]), ex, ey, ez, planes)
 
 
 @njit(cache=True)
@@ -127,9 +104,7 @@ def _walk(recf, reci, leaf_face, counts, ex, ey, ez, planes, collect, out):
 
 def _world_planes(R, K, rect):
     """(5, 3): the four side planes of the frustum and the camera plane (z >= 0), as world normals."""
-    fx, skew, cx, fy, cy = (float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2]))
-    cam = np.concatenate([frustum_planes(fx, skew, cx, fy, cy, rect)[:, :3], [[0.0, 0.0, 1.0]]])
-    return np.ascontiguousarray(cam @ np.asarray(R, dtype=np.float64))  # n_world = R^T n_cam, row-wise
+    return world_planes(R, float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2]), rect)
 
 
 def _counts(bvh):

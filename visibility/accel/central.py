@@ -12,9 +12,11 @@ Both run the engine's kernel on the same vertex-minus-centre values with the sam
 pixel gets the same bits on either path; only the time differs. The choice is made from a count that
 culling gives for free: the faces left after culling per valid pixel ray (``faces_per_ray``), against
 ``BVH_FACES_PER_RAY``. Culling is by the BVH's records when the scene has a BVH (``bvh_cull``, work that
-follows what is in view), else by the vertices' outcodes (``frustum.cull_faces``, work that follows the
-mesh; the views of a cube around the centre in one pass, ``frustum.cull_faces_views``). Methods other
-than the engine's own run in the tile loops only.
+follows what is in view), else by the boxes of the mesh's face groups when it is big and its faces come
+in a spatial order (``frustum.FaceGroups``, work that mostly follows what is in view), else by the
+vertices' outcodes (``frustum.cull_faces``, work that follows the mesh; the views of a cube around the
+centre in one pass, ``frustum.cull_faces_views``). Methods other than the engine's own run in the tile
+loops only.
 """
 
 from __future__ import annotations
@@ -40,17 +42,18 @@ def choose_path(faces_after_cull: int, rays: int) -> str:
     return "bvh" if faces_after_cull > BVH_FACES_PER_RAY * max(rays, 1) else "tiles"
 
 
-def faces_after_cull(vertices, faces, face_ok, R, K, width, height, origin) -> int:
+def faces_after_cull(vertices, faces, face_ok, R, K, width, height, origin, groups=None) -> int:
     """How many faces culling to the image rectangle leaves (the count the path rule takes), for a
-    cheap look at a view without casting it."""
+    cheap look at a view without casting it (by the mesh's face ``groups`` when given)."""
     R = np.ascontiguousarray(R, dtype=np.float64)
     fx, skew, cx, fy, cy = (float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2]))
     return int(len(cull_faces(vertices, np.ascontiguousarray(origin, dtype=np.float64), faces, face_ok, R, fx, skew,
-                              cx, fy, cy, pinhole_rect(width, height))))
+                              cx, fy, cy, pinhole_rect(width, height), groups=groups)))
 
 
 def cast_camera(vertices, faces, face_ok, R, K, width, height, origin, xy=None, valid=None, cull_back=False,
-                method=DEFAULT_METHOD, precision="float64", bvh=None, build_bvh=None, path=None, scattered=None):
+                method=DEFAULT_METHOD, precision="float64", bvh=None, build_bvh=None, path=None, scattered=None,
+                groups=None):
     """Closest hits of every pixel ray of one camera whose rays come from its z = 1 plane (pinhole, or
     OpenCV's distortion): one planar view.
 
@@ -78,6 +81,8 @@ def cast_camera(vertices, faces, face_ok, R, K, width, height, origin, xy=None, 
         either, views the rule would send to the BVH take the tile path (``stats["path_wanted"]`` says so).
     path : {"tiles", "bvh"}, optional
         Force a path; by default ``choose_path`` decides.
+    groups : frustum.FaceGroups, optional
+        The mesh's face groups, to cull by them when there is no BVH (``frustum.cull_faces``).
     scattered : views.ScatteredPixels, optional
         ``views.scattered_pixels(xy, valid, K)``, when the caller keeps it (it depends on the intrinsics
         only).
@@ -94,7 +99,7 @@ def cast_camera(vertices, faces, face_ok, R, K, width, height, origin, xy=None, 
     n = width * height
     outs = None if xy is None else tiles.miss_outputs(n)
     out, stats = _cast_view(vertices, faces, face_ok, R, K, R, width, height, origin, scattered, cull_back, method,
-                            precision, bvh, build_bvh, path, outs)
+                            precision, bvh, build_bvh, path, outs, groups=groups)
     stats["depth_kind"] = "z"
     return (*out, stats)
 
@@ -169,19 +174,21 @@ def direction_views(dirs_cam, valid, max_angle, focal, distance):
 
 
 def cast_directions(vertices, faces, face_ok, R, width, height, origin, views, cull_back=False, bvh=None,
-                    build_bvh=None, path=None, distance=False):
+                    build_bvh=None, path=None, distance=False, groups=None):
     """Closest hits of every pixel ray of a camera whose rays are unit directions (``Camera.rays_cam``), cast
     through its planar ``views`` (``direction_views``), each culled, and its path chosen, on its own. Each
     pixel gets the bits ``Scene.cast_rays`` gives its ray. Returns (face_id, t, depth, bary, stats), the
-    depth the ray distance when ``distance`` else z; ``stats["views"]`` holds each view's stats."""
+    depth the ray distance when ``distance`` else z; ``stats["views"]`` holds each view's stats. Without a
+    BVH the views are culled by the mesh's face ``groups`` when it has them, each view on its own, else
+    all at once by the vertices' outcodes."""
     if path is not None and path not in PATHS:
         raise ValueError(f"path must be one of {PATHS}, got {path!r}")
     outs = tiles.miss_outputs(width * height)
     per_view = []
     R = np.ascontiguousarray(R, dtype=np.float64)
     t0 = time.perf_counter()
-    # without a BVH, every view culls by the vertices' outcodes: all views in one pass over the mesh
-    if bvh is None and len(views) > 1:
+    # without a BVH or face groups, every view culls by the vertices' outcodes: all in one pass over the mesh
+    if bvh is None and groups is None and len(views) > 1:
         culled = cull_faces_views(vertices, origin, faces, face_ok, R, [(Rf, sp.K, sp.rect) for _, Rf, sp in views])
     else:
         culled = [None] * len(views)
@@ -190,7 +197,7 @@ def cast_directions(vertices, faces, face_ok, R, width, height, origin, views, c
         R_view = np.ascontiguousarray(R_face @ R)
         _, st = _cast_view(vertices, faces, face_ok, R_view, sp.K, R, width, height, origin, sp, cull_back,
                            DEFAULT_METHOD, "float64", bvh, build_bvh, path, outs,
-                           candidates=cand, cull_s=cull_s if cand is not None else 0.0)
+                           candidates=cand, cull_s=cull_s if cand is not None else 0.0, groups=groups)
         st["view"] = name
         per_view.append(st)
         if bvh is None and st["path"].startswith("bvh"):
@@ -210,12 +217,12 @@ def cast_directions(vertices, faces, face_ok, R, width, height, origin, views, c
 
 
 def _cast_view(vertices, faces, face_ok, R, K, camera_R, width, height, origin, scattered, cull_back, method,
-               precision, bvh, build_bvh, path, outs, candidates=None, cull_s=0.0):
+               precision, bvh, build_bvh, path, outs, candidates=None, cull_s=0.0, groups=None):
     """One planar view: cull, choose the path, cast. ``R`` and ``K`` are the view's (its frustum and the
     plane its faces are binned on), ``camera_R`` the camera's (its rays); ``scattered`` None for a pinhole
     view of ``width`` x ``height``. ``candidates``: the view's outcode culling when the caller did it
-    (``cull_faces_views``, ``cull_s`` its share of that time). Writes into ``outs`` (or new arrays) and
-    returns (outs, stats)."""
+    (``cull_faces_views``, ``cull_s`` its share of that time); ``groups`` the mesh's face groups, if it has
+    them. Writes into ``outs`` (or new arrays) and returns (outs, stats)."""
     R = np.ascontiguousarray(R, dtype=np.float64)
     origin = np.ascontiguousarray(origin, dtype=np.float64)
     fx, skew, cx, fy, cy = (float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2]))
@@ -226,8 +233,9 @@ def _cast_view(vertices, faces, face_ok, R, K, camera_R, width, height, origin, 
         rect = scattered.rect
         rays = scattered.n_good
     clock = tiles._Clock()
-    # culling: by the BVH's records when there is a BVH (its work follows what is in view), else by the
-    # vertices' outcodes (its work follows the mesh)
+    # culling: by the BVH's records when there is a BVH, else by the face groups' boxes when the mesh has
+    # them (both: work that follows what is in view), else by the vertices' outcodes (work that follows
+    # the mesh)
     if not rays:
         n_cull, cand, culled_by = 0, np.zeros(0, np.int32), "none"
     elif candidates is not None:
@@ -236,8 +244,8 @@ def _cast_view(vertices, faces, face_ok, R, K, camera_R, width, height, origin, 
     elif bvh is not None:
         n_cull, cand, culled_by = bvh_cull.count_in_view(bvh, origin, R, K, rect), None, "bvh"
     else:
-        cand = cull_faces(vertices, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect)
-        n_cull, culled_by = len(cand), "outcodes"
+        cand = cull_faces(vertices, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect, groups=groups)
+        n_cull, culled_by = len(cand), "outcodes" if groups is None else "groups"
     default = method == DEFAULT_METHOD and precision == "float64"
     wanted = choose_path(n_cull, rays) if default else "tiles"
     chosen = path or ("tiles" if wanted == "bvh" and bvh is None and build_bvh is None else wanted)

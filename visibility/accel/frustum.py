@@ -491,21 +491,217 @@ def frustum_planes(fx, skew, cx, fy, cy, rect):
     return np.concatenate([planes, np.abs(planes).max(axis=1, keepdims=True)], axis=1)
 
 
-def cull_faces(vertices, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect, n_parts=16):
+def cull_faces(vertices, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect, n_parts=16, groups=None):
     """The faces that may lie in the view's frustum: not wholly outside one of its four side planes, nor
     wholly behind the camera (Cohen-Sutherland outcodes per vertex, ANDed per face). Conservative: a vertex
-    is outside a plane only beyond ``OUTCODE_ERR`` of its size.
+    is outside a plane only beyond ``OUTCODE_ERR`` of its size. With the mesh's ``groups``
+    (``FaceGroups.for_mesh``), whole groups are decided by their boxes first (see "culling by groups").
 
     Returns
     -------
     candidates : (M,) int32
         Ascending face ids.
     """
+    origin = np.ascontiguousarray(origin, dtype=np.float64)
+    R = np.ascontiguousarray(R, dtype=np.float64)
+    planes = np.ascontiguousarray(frustum_planes(fx, skew, cx, fy, cy, rect)[None])
+    if groups is not None:
+        return _cull_by_groups(groups, vertices, origin, faces, face_ok, R, planes,
+                               world_planes(R, fx, skew, cx, fy, cy, rect), n_parts)
     codes = np.zeros(vertices.shape[0], np.uint8)
-    threads.run(_vertex_outcodes, n_parts, vertices, np.ascontiguousarray(origin, dtype=np.float64),
-                np.ascontiguousarray(R, dtype=np.float64),
-                np.ascontiguousarray(frustum_planes(fx, skew, cx, fy, cy, rect)[None]), codes)
+    threads.run(_vertex_outcodes, n_parts, vertices, origin, R, planes, codes)
     return _faces_not_culled(faces, face_ok, codes, 1, n_parts)[1]
+
+
+# ------------------------------------------------------------------------------ culling by groups of faces
+# A big mesh culled face by face costs the same in every view (a close-up of 6.4M faces: 37 ms of its
+# 123). Its faces in their own order, ``GROUP_FACES`` at a time, mostly lie together (scans, terrains and
+# subdivisions are written so): one box per group, made once per mesh (``face_groups``), is tested against
+# the frustum first. A group wholly outside one plane is skipped, one wholly inside all of them keeps every
+# face, and only the faces of the groups that cross a plane are tested by their vertices' outcodes, as
+# ``cull_faces`` tests every face. Which faces are kept differs from face-by-face culling only near the
+# planes, where both are conservative; the casts' bits never depend on it.
+
+#: Consecutive faces per group.
+GROUP_FACES = 32
+#: Meshes with fewer faces are culled face by face (already a millisecond or two; and a run on a small
+#: mesh, as the demo's first run, compiles no group kernels).
+GROUP_MIN_FACES = 200_000
+#: Groups are used only when their boxes are small against the mesh (median group diagonal at most this
+#: share of the mesh's): a mesh whose faces come in no spatial order is culled face by face.
+GROUP_SPREAD_MAX = 0.1
+#: A box lies outside (inside) a plane when its nearest (farthest) corner is beyond this share of the
+#: plane's scale (the plane's coefficients times the size of the coordinates): far above the rounding of
+#: one plane value. (``bvh_cull`` tests the BVH's records so too.)
+PLANE_ERR = 1e-12
+#: Box classes.
+BOX_OUT, BOX_CROSS, BOX_IN = 0, 1, 2
+
+
+@njit(cache=True, inline="always")
+def box_class(lx, ly, lz, hx, hy, hz, ex, ey, ez, planes):
+    """The box [l, h] shifted by ``e`` against the planes through the origin with normals ``planes[k, :3]``
+    (inside: n . P >= 0): wholly outside one (``BOX_OUT``), wholly inside all (``BOX_IN``), or crossing."""
+    inside = True
+    for k in range(planes.shape[0]):
+        nx, ny, nz = planes[k, 0], planes[k, 1], planes[k, 2]
+        # the corner farthest along n, and the nearest
+        fx = hx if nx >= 0.0 else lx
+        fy = hy if ny >= 0.0 else ly
+        fz = hz if nz >= 0.0 else lz
+        gx = lx if nx >= 0.0 else hx
+        gy = ly if ny >= 0.0 else hy
+        gz = lz if nz >= 0.0 else hz
+        far = nx * (fx + ex) + ny * (fy + ey) + nz * (fz + ez)
+        near = nx * (gx + ex) + ny * (gy + ey) + nz * (gz + ez)
+        scale = PLANE_ERR * (abs(nx) + abs(ny) + abs(nz)) * (max(abs(fx), abs(gx)) + max(abs(fy), abs(gy)) +
+                                                           max(abs(fz), abs(gz)) + abs(ex) + abs(ey) + abs(ez))
+        if far < -scale:
+            return BOX_OUT
+        if near < scale:
+            inside = False
+    return BOX_IN if inside else BOX_CROSS
+
+
+def world_planes(R, fx, skew, cx, fy, cy, rect):
+    """(5, 3): the four side planes of the view's frustum and its camera plane (z >= 0), as world normals."""
+    cam = np.concatenate([frustum_planes(fx, skew, cx, fy, cy, rect)[:, :3], [[0.0, 0.0, 1.0]]])
+    return np.ascontiguousarray(cam @ np.asarray(R, dtype=np.float64))  # n_world = R^T n_cam, row-wise
+
+
+class FaceGroups:
+    """The boxes of a mesh's faces taken ``GROUP_FACES`` at a time, in their order (world frame).
+
+    Attributes
+    ----------
+    boxes : (G, 6) float64
+        (lo xyz, hi xyz) over the group's faces that can be hit; an empty group's is (+inf, -inf).
+    finite : (G,) bool
+        Whether every such face's vertices are finite (a group that is not is always tested face by face).
+    spread : float
+        Median group diagonal over the mesh's diagonal.
+    """
+
+    def __init__(self, vertices, faces, face_ok):
+        n_groups = -(-faces.shape[0] // GROUP_FACES)
+        self.boxes = np.empty((n_groups, 6))
+        self.finite = np.empty(n_groups, np.bool_)
+        threads.run(_group_boxes_parts, PARTS_PER_THREAD * threads.n_threads(), vertices, faces, face_ok,
+                    self.boxes, self.finite)
+        used = self.finite & (self.boxes[:, 0] <= self.boxes[:, 3])
+        if used.any():
+            diag = np.linalg.norm(self.boxes[used, 3:] - self.boxes[used, :3], axis=1)
+            mesh = np.linalg.norm(self.boxes[used, 3:].max(axis=0) - self.boxes[used, :3].min(axis=0))
+            self.spread = float(np.median(diag) / mesh) if mesh > 0.0 else 1.0
+        else:
+            self.spread = 1.0
+
+    @classmethod
+    def for_mesh(cls, vertices, faces, face_ok):
+        """The groups of a mesh when culling by them pays (``GROUP_MIN_FACES``, ``GROUP_SPREAD_MAX``), else None."""
+        if faces.shape[0] < GROUP_MIN_FACES:
+            return None
+        groups = cls(vertices, faces, face_ok)
+        return groups if groups.spread <= GROUP_SPREAD_MAX else None
+
+
+@threads.loop_kernel
+def _group_boxes_parts(counter, n_parts, vertices, faces, face_ok, boxes, finite):
+    """``FaceGroups``' boxes and finite flags, part after part of the groups."""
+    n_faces = faces.shape[0]
+    while True:
+        part, g_lo, g_hi = threads.claim_range(counter, boxes.shape[0], n_parts)
+        if part < 0:
+            return
+        for g in range(g_lo, g_hi):
+            lo0 = lo1 = lo2 = np.inf
+            hi0 = hi1 = hi2 = -np.inf
+            ok = True
+            for f in range(g * GROUP_FACES, min(n_faces, (g + 1) * GROUP_FACES)):
+                if not face_ok[f]:
+                    continue
+                for k in range(3):
+                    v = faces[f, k]
+                    x, y, z = vertices[v, 0], vertices[v, 1], vertices[v, 2]
+                    ok &= math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
+                    lo0, lo1, lo2 = min(lo0, x), min(lo1, y), min(lo2, z)
+                    hi0, hi1, hi2 = max(hi0, x), max(hi1, y), max(hi2, z)
+            boxes[g, 0], boxes[g, 1], boxes[g, 2] = lo0, lo1, lo2
+            boxes[g, 3], boxes[g, 4], boxes[g, 5] = hi0, hi1, hi2
+            finite[g] = ok
+
+
+@threads.loop_kernel
+def _group_cull_parts(counter, n_parts, vertices, origin, faces, face_ok, boxes, finite, R, planes_world, planes,
+                      group_class, group_count, keep):
+    """The count pass: each group's ``box_class`` into ``group_class``, its kept faces into ``group_count``;
+    the faces of crossing groups tested by their vertices' outcodes (``cull_faces``' rule) into ``keep``."""
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    n_faces = faces.shape[0]
+    while True:
+        part, g_lo, g_hi = threads.claim_range(counter, boxes.shape[0], n_parts)
+        if part < 0:
+            return
+        for g in range(g_lo, g_hi):
+            if finite[g]:
+                c = box_class(boxes[g, 0], boxes[g, 1], boxes[g, 2], boxes[g, 3], boxes[g, 4], boxes[g, 5],
+                              -ox, -oy, -oz, planes_world)
+            else:
+                c = BOX_CROSS
+            group_class[g] = c
+            f0 = g * GROUP_FACES
+            f1 = min(n_faces, f0 + GROUP_FACES)
+            n = 0
+            if c == BOX_IN:
+                for f in range(f0, f1):
+                    if face_ok[f]:
+                        n += 1
+            elif c == BOX_CROSS:
+                for f in range(f0, f1):
+                    kept = False
+                    if face_ok[f]:
+                        code = 31
+                        for k in range(3):
+                            X, Y, Z, a = _vertex(vertices, np.int64(faces[f, k]), ox, oy, oz, R)
+                            code &= _outcode(X, Y, Z, a, planes, 0)
+                        kept = code == 0
+                    keep[f] = kept
+                    if kept:
+                        n += 1
+            group_count[g] = n
+
+
+@threads.loop_kernel
+def _group_emit_parts(counter, n_parts, face_ok, group_class, group_start, keep, out):
+    """The fill pass: each group's kept faces at ``out[group_start[g]]`` on, ascending."""
+    n_faces = face_ok.shape[0]
+    while True:
+        part, g_lo, g_hi = threads.claim_range(counter, group_class.shape[0], n_parts)
+        if part < 0:
+            return
+        for g in range(g_lo, g_hi):
+            c = group_class[g]
+            if c == BOX_OUT:
+                continue
+            at = group_start[g]
+            for f in range(g * GROUP_FACES, min(n_faces, (g + 1) * GROUP_FACES)):
+                if (face_ok[f] if c == BOX_IN else keep[f]):
+                    out[at] = f
+                    at += 1
+
+
+def _cull_by_groups(groups, vertices, origin, faces, face_ok, R, planes_cam, planes_world, n_parts):
+    n_groups = groups.boxes.shape[0]
+    group_class = np.empty(n_groups, np.uint8)
+    group_count = np.empty(n_groups, np.int64)
+    keep = np.empty(faces.shape[0], np.bool_)  # written for the faces of crossing groups only
+    threads.run(_group_cull_parts, n_parts, vertices, origin, faces, face_ok, groups.boxes, groups.finite, R,
+                planes_world, planes_cam, group_class, group_count, keep)
+    group_start = np.zeros(n_groups + 1, np.int64)
+    np.cumsum(group_count, out=group_start[1:])
+    out = np.empty(group_start[-1], np.int32)
+    threads.run(_group_emit_parts, n_parts, face_ok, group_class, group_start, keep, out)
+    return out
 
 
 # ------------------------------------------------------------------------------ culling several views at once
