@@ -416,10 +416,11 @@ def test_group_culling_is_used_on_a_big_mesh_in_order_only():
 def test_a_big_terrain_culled_by_groups_gives_the_bits_of_face_by_face_culling(offset):
     """A 204,800-face terrain, georeferenced or not: a scene without a BVH culls by groups, keeps far fewer
     faces than the mesh has in the nadir view, and every pixel gets the bits of face-by-face culling (and of
-    every other path, ``assert_paths_agree``)."""
+    every other path, ``assert_paths_agree``); with a BVH, its tile path lists the faces by the groups."""
     sc = zoo.terrain(cells=320, width=96, height=72)
     shift = np.array([offset, -offset, 0.5 * offset])
     scene = Scene((sc.vertices + shift, sc.faces), bvh="never")  # a small image: the rule would want the BVH
+    with_bvh = Scene(scene.mesh)
     for cam in sc.cameras:
         cam = Camera(cam.K, cam.dist, cam.model, cam.width, cam.height, R=cam.R, t=cam.t - cam.R @ shift,
                      name=cam.name)
@@ -428,3 +429,9 @@ def test_a_big_terrain_culled_by_groups_gives_the_bits_of_face_by_face_culling(o
         if cam.name == "nadir":
             assert hits.stats["faces_after_cull"] < 0.05 * len(sc.faces)
         assert_paths_agree(scene, cam)
+        # with a BVH too: the BVH counts for the rule, the groups list the tile path's faces
+        with_bvh.bvh
+        h = with_bvh.cast(cam, path="tiles")
+        assert h.stats["culled_by"] == "bvh+groups"
+        for a, b in ((h.face_id, hits.face_id), (h.t, hits.t), (h.depth, hits.depth), (h.bary, hits.bary)):
+            np.testing.assert_array_equal(a, b)

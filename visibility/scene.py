@@ -173,7 +173,7 @@ class Scene:
             face_id, t, depth, bary, stats = central.cast_directions(
                 self.mesh.vertices, self.mesh.faces, self.face_ok, camera.R, camera.width, camera.height,
                 camera.center, views, cull_back, bvh=bvh, build_bvh=build, path=path, distance=distance,
-                groups=None if bvh is not None else self.face_groups)
+                groups=self.face_groups)
         else:
             if camera.has_distortion:
                 xy, valid, scattered = self._undistorted_grid(camera)
@@ -185,7 +185,7 @@ class Scene:
             face_id, t, depth, bary, stats = central.cast_camera(
                 self.mesh.vertices, self.mesh.faces, self.face_ok, camera.R, camera.K, camera.width,
                 camera.height, camera.center, xy, valid, cull_back, method, precision, bvh=bvh, build_bvh=build,
-                path=path, scattered=scattered, groups=None if bvh is not None else self.face_groups)
+                path=path, scattered=scattered, groups=self.face_groups)
         visible, counts = face_pixel_counts(face_id, self.n_faces)
         t2 = time.perf_counter()
         if stats["path_wanted"] == "bvh" and stats["path"].startswith("tiles") and self.bvh_mode == "auto":

@@ -15,7 +15,8 @@ culling gives for free: the faces left after culling per valid pixel ray (``face
 follows what is in view), else by the boxes of the mesh's face groups when it is big and its faces come
 in a spatial order (``frustum.FaceGroups``, work that mostly follows what is in view), else by the
 vertices' outcodes (``frustum.cull_faces``, work that follows the mesh; the views of a cube around the
-centre in one pass, ``frustum.cull_faces_views``). Methods other than the engine's own run in the tile
+centre in one pass, ``frustum.cull_faces_views``). With both a BVH and face groups, the BVH counts the
+faces for the rule and the groups list them for the tile path, in the mesh's order. Methods other than the engine's own run in the tile
 loops only.
 """
 
@@ -252,7 +253,15 @@ def _cast_view(vertices, faces, face_ok, R, K, camera_R, width, height, origin, 
     if chosen == "bvh" and not default:
         raise ValueError(f"the bvh path runs the engine's own kernel only, not {method!r} in {precision}")
     if chosen == "tiles" and cand is None:
-        cand = bvh_cull.faces_in_view(bvh, origin, R, K, rect)
+        # the tile path's list: by the face groups when the mesh has them, for their ascending order (the
+        # BVH lists faces leaf after leaf, and the set-up and loops read the vertices less coherently so:
+        # the oblique terrain 67 against 60 ms, its regions 14.6 against 11.2; the dense close-up and the
+        # object on the ground within 2 %)
+        if groups is not None:
+            cand = cull_faces(vertices, origin, faces, face_ok, R, fx, skew, cx, fy, cy, rect, groups=groups)
+            culled_by = "bvh+groups"
+        else:
+            cand = bvh_cull.faces_in_view(bvh, origin, R, K, rect)
     clock.lap("cull")
     clock.laps["cull"] += cull_s
     info = {"faces_after_cull": int(n_cull), "culled_by": culled_by, "rays": rays,
