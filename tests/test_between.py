@@ -147,3 +147,22 @@ def test_zoo_faces_added_are_certified_by_float64_rays(scene_index):
         assert ok.all()
         assert np.all((pix >= -0.5) & (pix < [cam.width - 0.5, cam.height - 0.5]))
     assert added > 0, zs.name
+
+
+def test_a_big_mesh_culled_by_face_groups_adds_the_same_faces():
+    """On a 204,800-face terrain seen from far (most faces smaller than a pixel), the candidates culled by
+    the scene's face groups add exactly the faces, certificates and pixels that face-by-face culling adds."""
+    sc = zoo.terrain(cells=320, width=64, height=48)
+    grouped = Scene((sc.vertices, sc.faces), bvh="never")
+    assert grouped.face_groups is not None
+    plain = Scene((sc.vertices, sc.faces), bvh="never")
+    plain._face_groups, plain._face_groups_made = None, True
+    for cam in sc.cameras:
+        hits = plain.cast(cam)
+        a = faces_between_pixels(grouped, cam, hits)
+        b = faces_between_pixels(plain, cam, hits)
+        assert len(b.face_id) > 0
+        np.testing.assert_array_equal(a.face_id, b.face_id)
+        np.testing.assert_array_equal(a.point, b.point)
+        np.testing.assert_array_equal(a.pixel, b.pixel)
+        assert a.stats["candidates"] <= b.stats["candidates"] + 64  # groups keep about the same faces

@@ -79,7 +79,8 @@ def _in_image(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 def _view_candidates(scene, camera) -> np.ndarray:
-    """(M,) int64 faces that may lie in the view: ``cull_faces`` for planar cameras, all faces otherwise."""
+    """(M,) int64 faces that may lie in the view: ``cull_faces`` for planar cameras (by the scene's face
+    groups when it has them), all faces otherwise."""
     from .accel.frustum import cull_faces
     from .accel.views import pinhole_rect
 
@@ -103,7 +104,8 @@ def _view_candidates(scene, camera) -> np.ndarray:
         rect = rect + np.array([-0.5, 0.5, -0.5, 0.5])  # the pixel squares, not only their centres
     cand = cull_faces(mesh.vertices, np.ascontiguousarray(camera.center, dtype=np.float64), mesh.faces,
                       np.ascontiguousarray(scene.face_ok), np.ascontiguousarray(camera.R, dtype=np.float64),
-                      camera.fx, camera.skew, camera.cx, camera.fy, camera.cy, np.ascontiguousarray(rect))
+                      camera.fx, camera.skew, camera.cx, camera.fy, camera.cy, np.ascontiguousarray(rect),
+                      groups=scene.face_groups)
     return np.asarray(cand, dtype=np.int64)
 
 
