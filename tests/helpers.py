@@ -51,13 +51,12 @@ def assert_paths_agree(scene, camera, backface="count"):
 
     o, d, valid = camera.pixel_rays()
     by_outcodes = Scene(scene.mesh, bvh="never")
-    by_outcodes._face_groups, by_outcodes._face_groups_made = None, True
+    by_outcodes.face_groups = None
     without_bvh = by_outcodes.cast(camera, backface=backface)
     assert set(without_bvh.stats["culled_by"].split("/")) <= {"outcodes", "none"}
     # culled by face groups, whatever the mesh's size and face order (the rule that enables them aside)
     by_groups = Scene(scene.mesh, bvh="never")
-    by_groups._face_groups = FaceGroups(scene.mesh.vertices, scene.mesh.faces, by_groups.face_ok)
-    by_groups._face_groups_made = True
+    by_groups.face_groups = FaceGroups(scene.mesh.vertices, scene.mesh.faces, by_groups.face_ok)
     grouped = by_groups.cast(camera, backface=backface)
     assert set(grouped.stats["culled_by"].split("/")) <= {"groups", "none"}
     rays = scene.cast_rays(o[valid], d[valid], backface=backface)

@@ -156,7 +156,7 @@ def test_a_big_mesh_culled_by_face_groups_adds_the_same_faces():
     grouped = Scene((sc.vertices, sc.faces), bvh="never")
     assert grouped.face_groups is not None
     plain = Scene((sc.vertices, sc.faces), bvh="never")
-    plain._face_groups, plain._face_groups_made = None, True
+    plain.face_groups = None
     for cam in sc.cameras:
         hits = plain.cast(cam)
         a = faces_between_pixels(grouped, cam, hits)

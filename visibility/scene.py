@@ -10,6 +10,7 @@ give the same hits on any of them.
 from __future__ import annotations
 
 import time
+from functools import cached_property
 
 import numpy as np
 
@@ -71,8 +72,6 @@ class Scene:
         self._bvh = None
         self._bvh_debt_s = 0.0
         self._grids: dict = {}
-        self._face_groups = None
-        self._face_groups_made = False
 
     @property
     def n_faces(self) -> int:
@@ -85,14 +84,11 @@ class Scene:
             self._bvh = BVH(self.mesh.vertices, self.mesh.faces, self.face_ok)
         return self._bvh
 
-    @property
+    @cached_property
     def face_groups(self):
         """The mesh's faces in groups with one box each (``frustum.FaceGroups``), for culling the views of a
-        big mesh without a BVH; None where they would not pay. Made on first use and kept."""
-        if not self._face_groups_made:
-            self._face_groups = FaceGroups.for_mesh(self.mesh.vertices, self.mesh.faces, self.face_ok)
-            self._face_groups_made = True
-        return self._face_groups
+        big mesh; None where they would not pay. Made on first use and kept."""
+        return FaceGroups.for_mesh(self.mesh.vertices, self.mesh.faces, self.face_ok)
 
     def _bvh_build_cpu_s(self) -> float:
         """An estimate of the BVH's build, CPU seconds."""

@@ -16,8 +16,8 @@ follows what is in view), else by the boxes of the mesh's face groups when it is
 in a spatial order (``frustum.FaceGroups``, work that mostly follows what is in view), else by the
 vertices' outcodes (``frustum.cull_faces``, work that follows the mesh; the views of a cube around the
 centre in one pass, ``frustum.cull_faces_views``). With both a BVH and face groups, the BVH counts the
-faces for the rule and the groups list them for the tile path, in the mesh's order. Methods other than the engine's own run in the tile
-loops only.
+faces for the rule and the groups list them for the tile path, in the mesh's order. Methods other than
+the engine's own run in the tile loops only.
 """
 
 from __future__ import annotations
@@ -83,7 +83,8 @@ def cast_camera(vertices, faces, face_ok, R, K, width, height, origin, xy=None, 
     path : {"tiles", "bvh"}, optional
         Force a path; by default ``choose_path`` decides.
     groups : frustum.FaceGroups, optional
-        The mesh's face groups, to cull by them when there is no BVH (``frustum.cull_faces``).
+        The mesh's face groups: they cull the view when there is no BVH, and list the tile path's faces
+        when there is one (``frustum.cull_faces``).
     scattered : views.ScatteredPixels, optional
         ``views.scattered_pixels(xy, valid, K)``, when the caller keeps it (it depends on the intrinsics
         only).
@@ -234,9 +235,9 @@ def _cast_view(vertices, faces, face_ok, R, K, camera_R, width, height, origin, 
         rect = scattered.rect
         rays = scattered.n_good
     clock = tiles._Clock()
-    # culling: by the BVH's records when there is a BVH, else by the face groups' boxes when the mesh has
-    # them (both: work that follows what is in view), else by the vertices' outcodes (work that follows
-    # the mesh)
+    # culling: counted by the BVH's records when there is a BVH, else by the face groups' boxes when the
+    # mesh has them (both: work that follows what is in view), else by the vertices' outcodes (work that
+    # follows the mesh)
     if not rays:
         n_cull, cand, culled_by = 0, np.zeros(0, np.int32), "none"
     elif candidates is not None:

@@ -633,9 +633,10 @@ def _group_boxes_parts(counter, n_parts, vertices, faces, face_ok, boxes, finite
 
 @threads.loop_kernel
 def _group_cull_parts(counter, n_parts, vertices, origin, faces, face_ok, boxes, finite, R, planes_world, planes,
-                      group_class, group_count, keep):
-    """The count pass: each group's ``box_class`` into ``group_class``, its kept faces into ``group_count``;
-    the faces of crossing groups tested by their vertices' outcodes (``cull_faces``' rule) into ``keep``."""
+                      group_count, keep):
+    """The count pass: each group's kept faces into ``group_count``, and whether each face of a group not
+    wholly outside is kept into ``keep`` (every hittable one of a group wholly inside; by its vertices'
+    outcodes, ``cull_faces``' rule, in a group that crosses a plane)."""
     ox, oy, oz = origin[0], origin[1], origin[2]
     n_faces = faces.shape[0]
     while True:
@@ -648,18 +649,11 @@ def _group_cull_parts(counter, n_parts, vertices, origin, faces, face_ok, boxes,
                               -ox, -oy, -oz, planes_world)
             else:
                 c = BOX_CROSS
-            group_class[g] = c
-            f0 = g * GROUP_FACES
-            f1 = min(n_faces, f0 + GROUP_FACES)
             n = 0
-            if c == BOX_IN:
-                for f in range(f0, f1):
-                    if face_ok[f]:
-                        n += 1
-            elif c == BOX_CROSS:
-                for f in range(f0, f1):
-                    kept = False
-                    if face_ok[f]:
+            if c != BOX_OUT:
+                for f in range(g * GROUP_FACES, min(n_faces, (g + 1) * GROUP_FACES)):
+                    kept = face_ok[f]
+                    if kept and c == BOX_CROSS:
                         code = 31
                         for k in range(3):
                             X, Y, Z, a = _vertex(vertices, np.int64(faces[f, k]), ox, oy, oz, R)
@@ -672,35 +666,33 @@ def _group_cull_parts(counter, n_parts, vertices, origin, faces, face_ok, boxes,
 
 
 @threads.loop_kernel
-def _group_emit_parts(counter, n_parts, face_ok, group_class, group_start, keep, out):
+def _group_emit_parts(counter, n_parts, group_count, group_start, keep, out):
     """The fill pass: each group's kept faces at ``out[group_start[g]]`` on, ascending."""
-    n_faces = face_ok.shape[0]
+    n_faces = keep.shape[0]
     while True:
-        part, g_lo, g_hi = threads.claim_range(counter, group_class.shape[0], n_parts)
+        part, g_lo, g_hi = threads.claim_range(counter, group_count.shape[0], n_parts)
         if part < 0:
             return
         for g in range(g_lo, g_hi):
-            c = group_class[g]
-            if c == BOX_OUT:
-                continue
+            if group_count[g] == 0:
+                continue  # (its faces' ``keep`` is not written when it lies wholly outside)
             at = group_start[g]
             for f in range(g * GROUP_FACES, min(n_faces, (g + 1) * GROUP_FACES)):
-                if (face_ok[f] if c == BOX_IN else keep[f]):
+                if keep[f]:
                     out[at] = f
                     at += 1
 
 
 def _cull_by_groups(groups, vertices, origin, faces, face_ok, R, planes_cam, planes_world, n_parts):
     n_groups = groups.boxes.shape[0]
-    group_class = np.empty(n_groups, np.uint8)
     group_count = np.empty(n_groups, np.int64)
-    keep = np.empty(faces.shape[0], np.bool_)  # written for the faces of crossing groups only
+    keep = np.empty(faces.shape[0], np.bool_)  # written for the faces of groups not wholly outside
     threads.run(_group_cull_parts, n_parts, vertices, origin, faces, face_ok, groups.boxes, groups.finite, R,
-                planes_world, planes_cam, group_class, group_count, keep)
+                planes_world, planes_cam, group_count, keep)
     group_start = np.zeros(n_groups + 1, np.int64)
     np.cumsum(group_count, out=group_start[1:])
     out = np.empty(group_start[-1], np.int32)
-    threads.run(_group_emit_parts, n_parts, face_ok, group_class, group_start, keep, out)
+    threads.run(_group_emit_parts, n_parts, group_count, group_start, keep, out)
     return out
 
 
