@@ -15,10 +15,11 @@ rounding of the plane values (``PLANE_ERR``).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, parallel_chunksize, prange
+from numba import njit
 
 from calib.rays import normalized_to_ray, pixel_to_normalized
 
+from . import threads
 from .bvh import LEAF_WIDTH, WIDTH, trace_ray
 from .tiles import TILE, _write, _write_miss, cell_ray, ray_sources
 
@@ -75,15 +76,22 @@ def _cell_misses_scene(boxes, origin, R, fx, skew, cx, fy, cy, x0, x1, y0, y1):
     return True
 
 
-@njit(cache=True, parallel=True)
-def _cast_pinhole(recf, tri, face, centre, half_diag, stack_size, boxes, origin, R, fx, skew, cx, fy, cy,
+# Loop kernels (``threads``), not ``prange`` loops: loaded from numba's cache, the ``prange`` form of the
+# pinhole loop ran 15-30 % slower than freshly compiled (the 6.4M-face whole view: 108-130 against 93-97 ms,
+# the same code in the same process), while the loop kernel runs at the fresh speed from the cache.
+@threads.loop_kernel
+def _cast_pinhole(counter, recf, tri, face, centre, half_diag, stack_size, boxes, origin, R, fx, skew, cx, fy, cy,
                   width, height, cull_back, out_f, out_t, out_depth, out_bary):
+    """The rows of tiles of a pinhole view, one at a time from ``counter``: their costs differ widely."""
     nx = (width + TILE - 1) // TILE
     ny = (height + TILE - 1) // TILE
     ox, oy, oz = origin[0], origin[1], origin[2]
-    for row in prange(ny):
-        stack = np.empty(stack_size + WIDTH, np.int64)
-        tuv = np.empty(3 * LEAF_WIDTH)
+    stack = np.empty(stack_size + WIDTH, np.int64)
+    tuv = np.empty(3 * LEAF_WIDTH)
+    while True:
+        row = threads.claim(counter)
+        if row >= ny:
+            return
         ty = row * TILE
         th = min(TILE, height - ty)
         for col in range(nx):
@@ -108,13 +116,19 @@ def _cast_pinhole(recf, tri, face, centre, half_diag, stack_size, boxes, origin,
                         _write_miss(p, out_f, out_t, out_depth, out_bary)
 
 
-@njit(cache=True, parallel=True)
-def _cast_scattered(recf, tri, face, centre, half_diag, stack_size, boxes, origin, R, fx, skew, cx, fy, cy,
-                    cell_rects, pix_start, pix_list, cell_xy, cell_dcam, cell_zview, cell_dfac, from_dirs, camera_R,
-                    cull_back, out_f, out_t, out_depth, out_bary):
+@threads.loop_kernel
+def _cast_scattered(counter, recf, tri, face, centre, half_diag, stack_size, boxes, origin, R, fx, skew, cx, fy,
+                    cy, cell_rects, pix_start, pix_list, cell_xy, cell_dcam, cell_zview, cell_dfac, from_dirs,
+                    camera_R, cull_back, out_f, out_t, out_depth, out_bary):
+    """The cells of a scattered view, one at a time from ``counter``."""
     n_cells = pix_start.shape[0] - 1
     ox, oy, oz = origin[0], origin[1], origin[2]
-    for c in prange(n_cells):
+    stack = np.empty(stack_size + WIDTH, np.int64)
+    tuv = np.empty(3 * LEAF_WIDTH)
+    while True:
+        c = threads.claim(counter)
+        if c >= n_cells:
+            return
         p0 = pix_start[c]
         p1 = pix_start[c + 1]
         if p0 == p1:
@@ -122,8 +136,6 @@ def _cast_scattered(recf, tri, face, centre, half_diag, stack_size, boxes, origi
         if _cell_misses_scene(boxes, origin, R, fx, skew, cx, fy, cy, cell_rects[c, 0], cell_rects[c, 1],
                               cell_rects[c, 2], cell_rects[c, 3]):
             continue  # misses were written up front
-        stack = np.empty(stack_size + WIDTH, np.int64)
-        tuv = np.empty(3 * LEAF_WIDTH)
         for q in range(p0, p1):
             wx, wy, wz, _, df = cell_ray(q, cell_xy, cell_dcam, cell_zview, cell_dfac, camera_R, from_dirs)
             f, t, u, v = trace_ray(recf, tri, face, centre, half_diag, stack, tuv, ox, oy, oz, wx, wy, wz, cull_back)
@@ -138,10 +150,9 @@ def _stack_size(bvh):
 def cast_pinhole(bvh, origin, R, fx, skew, cx, fy, cy, width, height, cull_back, out_f, out_t, out_depth, out_bary):
     """Every pixel of a pinhole view through ``bvh``: writes the closest hit or the miss values into the
     flat ``out_*`` arrays (row-major)."""
-    with parallel_chunksize(1):  # tile rows handed out one at a time: their costs differ widely
-        _cast_pinhole(bvh.records, bvh.leaf_tri, bvh.leaf_face, bvh.centre, bvh.half_diag, _stack_size(bvh),
-                      root_boxes(bvh), np.ascontiguousarray(origin, dtype=np.float64), R, fx, skew, cx, fy, cy,
-                      width, height, bool(cull_back), out_f, out_t, out_depth, out_bary)
+    threads.run(_cast_pinhole, bvh.records, bvh.leaf_tri, bvh.leaf_face, bvh.centre, bvh.half_diag, _stack_size(bvh),
+                root_boxes(bvh), np.ascontiguousarray(origin, dtype=np.float64), R, fx, skew, cx, fy, cy,
+                width, height, bool(cull_back), out_f, out_t, out_depth, out_bary)
 
 
 def cast_scattered(bvh, origin, R, fx, skew, cx, fy, cy, sp, camera_R, cull_back, out_f, out_t, out_depth,
@@ -151,8 +162,7 @@ def cast_scattered(bvh, origin, R, fx, skew, cx, fy, cy, sp, camera_R, cull_back
     ``tiles.cell_ray``). Writes their hits into ``out_*``, which must hold the miss values already."""
     sources = ray_sources(sp)
     rects = sp.cell_rects()
-    with parallel_chunksize(1):
-        _cast_scattered(bvh.records, bvh.leaf_tri, bvh.leaf_face, bvh.centre, bvh.half_diag, _stack_size(bvh),
-                        root_boxes(bvh), np.ascontiguousarray(origin, dtype=np.float64), R, fx, skew, cx, fy, cy,
-                        rects, sp.pix_start, sp.pix_list, *sources, np.ascontiguousarray(camera_R, dtype=np.float64),
-                        bool(cull_back), out_f, out_t, out_depth, out_bary)
+    threads.run(_cast_scattered, bvh.records, bvh.leaf_tri, bvh.leaf_face, bvh.centre, bvh.half_diag,
+                _stack_size(bvh), root_boxes(bvh), np.ascontiguousarray(origin, dtype=np.float64), R, fx, skew, cx,
+                fy, cy, rects, sp.pix_start, sp.pix_list, *sources, np.ascontiguousarray(camera_R, dtype=np.float64),
+                bool(cull_back), out_f, out_t, out_depth, out_bary)

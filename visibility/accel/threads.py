@@ -11,8 +11,10 @@ kernels of a view (culling, face regions, binning) lost 2-3 s each to their ``pr
 another Python thread holds it, such as a batch's writers).
 
 Which thread takes which part never changes a bit of the output: each part writes its own elements.
-The BVH's loops (its build, ``cast_rays``, the per-camera BVH path) stay ``prange`` loops: no default run's first
-view needs them.
+The BVH's traversal loops (``cast_rays``, the per-camera BVH path) are loop kernels too, for their speed:
+loaded from numba's cache, their ``prange`` forms ran 15-30 % slower than freshly compiled (the same code
+in the same process; a 6.4M-face whole view, 108-130 against 93-97 ms), the loop kernels at the fresh
+speed. The BVH's build stays ``prange``: no default run's first view needs it.
 """
 
 from __future__ import annotations

@@ -26,11 +26,12 @@ What was measured and tried, with the numbers, is in ``docs/bvh.md``.
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
-from numba import parallel_chunksize
 
+from .. import threads
 from .build import MAX_LEAF_SIZE, build_tree, prim_boxes
 from .layout import (CHILD, COUNT_BITS, COUNT_MASK, LEAF_WIDTH, MAX_REF, REC_WORDS, WIDTH, aligned_records,
                      aligned_rows, collapse, gather_leaves, number_leaves)
@@ -170,22 +171,24 @@ class BVH:
             raise ValueError(f"origins, dirs (N, 3) and ok (N,) expected, got {origins.shape}, {dirs.shape}, "
                              f"{ok.shape}")
         out = (np.empty(n, np.int32), np.empty(n), np.empty(n), np.empty(n))
-        for b0 in range(0, n, RAY_BATCH):
-            b1 = min(n, b0 + RAY_BATCH)
-            rays, hits = self._scratch_rows(int(np.count_nonzero(ok[b0:b1])))
-            pos, m = _sort_rays(origins[b0:b1], dirs[b0:b1], ok[b0:b1], self.centre, self.half_extent,
-                                b1 - b0 >= SORT_MIN_RAYS, normalise, rays)
-            rays, hits = rays[:m], hits[:m]
-            with parallel_chunksize(1):  # chunks of RAY_CHUNK rays, handed out dynamically
-                _cast(self.records, self.leaf_tri, self.leaf_face, self.centre, self.half_diag,
-                      (WIDTH - 1) * (self.depth + 2) + 2, rays, bool(cull_back), hits)
-            _unsort_hits(hits, pos, *(x[b0:b1] for x in out))
+        with self.__dict__.setdefault("_cast_lock", threading.Lock()):  # the scratch rows are this BVH's
+            for b0 in range(0, n, RAY_BATCH):
+                self._cast_batch(origins, dirs, ok, cull_back, normalise, b0, min(n, b0 + RAY_BATCH), out)
         return out
+
+    def _cast_batch(self, origins, dirs, ok, cull_back, normalise, b0, b1, out):
+        rays, hits = self._scratch_rows(int(np.count_nonzero(ok[b0:b1])))
+        pos, m = _sort_rays(origins[b0:b1], dirs[b0:b1], ok[b0:b1], self.centre, self.half_extent,
+                            b1 - b0 >= SORT_MIN_RAYS, normalise, rays)
+        rays, hits = rays[:m], hits[:m]
+        threads.run(_cast, self.records, self.leaf_tri, self.leaf_face, self.centre, self.half_diag,
+                    (WIDTH - 1) * (self.depth + 2) + 2, rays, bool(cull_back), hits)
+        _unsort_hits(hits, pos, *(x[b0:b1] for x in out))
 
     def _scratch_rows(self, m):
         """The packed rays (m, 8) and hits (m, 4) of a batch: views of buffers kept for the next cast
         (at most RAY_BATCH rows, 96 bytes a row), since fresh ones cost page faults, ~6 ms a cast of 10^6
-        rays. One cast at a time per BVH: the kernels hold the GIL."""
+        rays. One cast at a time per BVH: ``cast`` holds the BVH's lock."""
         rays, hits = getattr(self, "_scratch", (None, None))
         if rays is None or len(rays) < m:
             rays, hits = aligned_rows(m, 8, np.float64), np.empty((m, 4))
@@ -195,6 +198,7 @@ class BVH:
     def __getstate__(self):
         state = dict(self.__dict__)
         state.pop("_scratch", None)
+        state.pop("_cast_lock", None)
         return state
 
 

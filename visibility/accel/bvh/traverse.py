@@ -52,9 +52,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ...kernels.mt_lanes import intersect_lanes, lane_hit
+from .. import threads
 from .layout import COUNT_BITS, COUNT_MASK, INF, LEAF_WIDTH, LOWEST_BIT, REF_MASK, WIDTH
 from .simd import _box_push, _box_push32, _f32_bits
 
@@ -173,21 +174,26 @@ def _setup32(ex, ey, ez, dx, dy, dz, half_diag):
             np.float32(-(ey - py) * np.float64(jy)), np.float32(-(ez - pz) * np.float64(jz)), jx, jy, jz, octant)
 
 
-# error_model="numpy": 1 / +-0 is +-inf (as ``_inv``), so the set-up loop has no branch and vectorises.
-@njit(cache=True, parallel=True, error_model="numpy")
-def _cast(recf, tri, face, centre, half_diag, stack_size, rays, cull_back, hits):
+# A loop kernel (``threads``; error_model="numpy" there: 1 / +-0 is +-inf, as ``_inv``, so the set-up
+# loop has no branch and vectorises), not a ``prange`` loop, which numba's cache loads as slower code
+# (``camera_bvh``).
+@threads.loop_kernel
+def _cast(counter, recf, tri, face, centre, half_diag, stack_size, rays, cull_back, hits):
     """Closest hits of the packed ``rays`` (M, 8: origin, direction, unused) into ``hits`` (M, 4): face
-    id (as a float, -1 on a miss), t, u, v. In chunks of RAY_CHUNK rays, scheduled dynamically; each
-    chunk first sets up the float32 box tests of its rays in one vector loop."""
+    id (as a float, -1 on a miss), t, u, v. In chunks of RAY_CHUNK rays, one at a time from ``counter``;
+    each chunk first sets up the float32 box tests of its rays in one vector loop."""
     n = rays.shape[0]
     n_chunks = (n + RAY_CHUNK - 1) // RAY_CHUNK
     c0 = centre[0]
     c1 = centre[1]
     c2 = centre[2]
     flat = rays.reshape(-1)
-    for ch in prange(n_chunks):
-        stack = np.empty(stack_size + WIDTH, np.int64)
-        tuv = np.empty(3 * LEAF_WIDTH)
+    stack = np.empty(stack_size + WIDTH, np.int64)
+    tuv = np.empty(3 * LEAF_WIDTH)
+    while True:
+        ch = threads.claim(counter)
+        if ch >= n_chunks:
+            return
         i0 = ch * RAY_CHUNK
         m = min(n, i0 + RAY_CHUNK) - i0
         # float32 box test set-up (module doc): J, and N and F, -(origin shifted by -+pad32) * J for
@@ -225,45 +231,26 @@ def _cast(recf, tri, face, centre, half_diag, stack_size, rays, cull_back, hits)
                 f, t, u, v = _trace(True, recf, tri, face, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back,
                                     p32, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False, False))
             else:
-                # float64 test: the padded box is [lo - pad, hi + pad], its planes crossed at
-                # (lo - (e + pad)) / d and (hi - (e - pad)) / d; which one is near depends on the sign
-                # of 1/d. |e| <= D_ray, so e +- pad is rounded by at most eps D_ray, far below the pad.
-                ex = ox - c0
-                ey = oy - c1
-                ez = oz - c2
-                pad = BOX_PAD_REL * (math.sqrt(ex * ex + ey * ey + ez * ez) + half_diag)
-                ix = 1.0 / dx
-                iy = 1.0 / dy
-                iz = 1.0 / dz
-                p64 = (ex + pad, ey + pad, ez + pad, ex - pad, ey - pad, ez - pad, ix, iy, iz,
-                       ix >= 0.0, iy >= 0.0, iz >= 0.0)
-                f, t, u, v = _trace(False, recf, tri, face, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back,
-                                    (0, 0, 0, 0, 0, 0, np.float32(0.0), np.float32(0.0), np.float32(0.0),
-                                     np.float32(0.0), np.float32(0.0), np.float32(0.0), np.float32(0.0),
-                                     np.float32(0.0), np.float32(0.0)), p64)
+                f, t, u, v = _trace_far(recf, tri, face, centre, half_diag, stack, tuv, ox, oy, oz, dx, dy, dz,
+                                        cull_back)
             hits[i0 + i, 0] = f
             hits[i0 + i, 1] = t
             hits[i0 + i, 2] = u
             hits[i0 + i, 3] = v
 
 
+# Not inlined: the float64 traversal is a second copy of ``_trace``; inlined beside the float32 one into the
+# loops of ``_cast`` and ``camera_bvh`` it slowed them (the 6.4M-face whole view through the camera BVH path:
+# 99 against 78 ms), a call for the rare far ray costs nothing.
 @njit(cache=True, error_model="numpy")
-def trace_ray(recf, tri, face, centre, half_diag, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back):
-    """Closest hit (face id, t, u, v) of one ray: ``_cast``'s work for a single ray, with its set-up
-    done here (scalar). ``stack`` (stack size + WIDTH,) int64 and ``tuv`` (3 LEAF_WIDTH,) are scratch. The
-    same hits as ``_cast`` for the same ray: the box tests only decide which leaves are tested."""
+def _trace_far(recf, tri, face, centre, half_diag, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back):
+    """``trace_ray`` with the float64 box test, for the rays the float32 one does not take (beyond
+    ``TAME_MAX``, or not of unit length): the padded box is [lo - pad, hi + pad], its planes crossed at
+    (lo - (e + pad)) / d and (hi - (e - pad)) / d; which one is near depends on the sign of 1/d.
+    |e| <= D_ray, so e +- pad is rounded by at most eps D_ray, far below the pad."""
     ex = ox - centre[0]
     ey = oy - centre[1]
     ez = oz - centre[2]
-    tame, n0, n1, n2, f0, f1, f2, j0, j1, j2, o = _setup32(ex, ey, ez, dx, dy, dz, half_diag)
-    if tame:
-        onx = 3 * WIDTH * (o & 1)
-        ony = WIDTH + 3 * WIDTH * ((o >> 1) & 1)
-        onz = 2 * WIDTH + 3 * WIDTH * (o >> 2)
-        return _trace(True, recf, tri, face, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back,
-                      (onx, ony, onz, 3 * WIDTH - onx, 5 * WIDTH - ony, 7 * WIDTH - onz,
-                       n0, n1, n2, f0, f1, f2, j0, j1, j2),
-                      (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False, False))
     pad = BOX_PAD_REL * (math.sqrt(ex * ex + ey * ey + ez * ez) + half_diag)
     ix = 1.0 / dx
     iy = 1.0 / dy
@@ -273,3 +260,23 @@ def trace_ray(recf, tri, face, centre, half_diag, stack, tuv, ox, oy, oz, dx, dy
                    np.float32(0.0), np.float32(0.0), np.float32(0.0), np.float32(0.0), np.float32(0.0)),
                   (ex + pad, ey + pad, ez + pad, ex - pad, ey - pad, ez - pad, ix, iy, iz,
                    ix >= 0.0, iy >= 0.0, iz >= 0.0))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def trace_ray(recf, tri, face, centre, half_diag, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back):
+    """Closest hit (face id, t, u, v) of one ray: ``_cast``'s work for a single ray, with its set-up
+    done here (scalar). ``stack`` (stack size + WIDTH,) int64 and ``tuv`` (3 LEAF_WIDTH,) are scratch. The
+    same hits as ``_cast`` for the same ray: the box tests only decide which leaves are tested."""
+    ex = ox - centre[0]
+    ey = oy - centre[1]
+    ez = oz - centre[2]
+    tame, n0, n1, n2, f0, f1, f2, j0, j1, j2, o = _setup32(ex, ey, ez, dx, dy, dz, half_diag)
+    if not tame:
+        return _trace_far(recf, tri, face, centre, half_diag, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back)
+    onx = 3 * WIDTH * (o & 1)
+    ony = WIDTH + 3 * WIDTH * ((o >> 1) & 1)
+    onz = 2 * WIDTH + 3 * WIDTH * (o >> 2)
+    return _trace(True, recf, tri, face, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back,
+                  (onx, ony, onz, 3 * WIDTH - onx, 5 * WIDTH - ony, 7 * WIDTH - onz,
+                   n0, n1, n2, f0, f1, f2, j0, j1, j2),
+                  (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, False, False))
