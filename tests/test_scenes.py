@@ -435,3 +435,53 @@ def test_a_big_terrain_culled_by_groups_gives_the_bits_of_face_by_face_culling(o
         assert h.stats["culled_by"] == "bvh+groups"
         for a, b in ((h.face_id, hits.face_id), (h.t, hits.t), (h.depth, hits.depth), (h.bary, hits.bary)):
             np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 40), st.integers(3, 30), st.integers(0, 2**32 - 1))
+def test_vertex_fetch_order_renumbers_by_first_use_and_keeps_every_face(n_faces, n_vertices, seed):
+    """``vertex_fetch_order``: every face keeps its corners' coordinates in order, the kept vertices are
+    exactly the used ones, each once, numbered in order of first use (face by face, corner by corner)."""
+    from visibility.mesh import vertex_fetch_order
+
+    rng = np.random.default_rng(seed)
+    faces = rng.integers(0, n_vertices, (n_faces, 3)).astype(np.int32)
+    vertices = rng.normal(size=(n_vertices, 3))
+    order, new_faces = vertex_fetch_order(faces, n_vertices)
+    assert new_faces.dtype == np.int32 and new_faces.shape == faces.shape
+    np.testing.assert_array_equal(vertices[order][new_faces], vertices[faces])
+    assert sorted(order.tolist()) == sorted(set(faces.ravel().tolist()))
+    first_use = {}
+    for v in faces.ravel().tolist():
+        first_use.setdefault(v, len(first_use))
+    assert order.tolist() == sorted(first_use, key=first_use.get)
+
+
+def test_a_big_mesh_with_scattered_vertex_ids_is_renumbered_for_the_engine_with_the_same_bits():
+    """A 204,800-face terrain whose vertex ids are shuffled (the same faces in the same order, their
+    vertices stored in random order) has its vertices renumbered for the engine (``Mesh.engine_arrays``),
+    and every view gets the bits of the terrain stored in order, on every path; the terrain in order, and
+    a small mesh, are used as they are."""
+    from visibility.mesh import scattered_vertex_order
+
+    sc = zoo.terrain(cells=320, width=96, height=72)
+    assert not scattered_vertex_order(sc.faces)
+    in_order = Scene((sc.vertices, sc.faces))
+    assert in_order._vertices is in_order.mesh.vertices and in_order._faces is in_order.mesh.faces
+    perm = np.random.default_rng(1).permutation(len(sc.vertices))   # new id of each old vertex
+    vertices = np.empty_like(sc.vertices)
+    vertices[perm] = sc.vertices
+    faces = perm[sc.faces].astype(np.int32)
+    assert scattered_vertex_order(faces)
+    scattered = Scene((vertices, faces))
+    assert scattered._vertices is not scattered.mesh.vertices
+    np.testing.assert_array_equal(scattered.mesh.faces, faces)  # the user's mesh is kept as given
+    np.testing.assert_array_equal(scattered._vertices[scattered._faces], vertices[faces])
+    for cam in sc.cameras:
+        a, b = in_order.cast(cam), scattered.cast(cam)
+        for x, y in ((a.face_id, b.face_id), (a.t, b.t), (a.depth, b.depth), (a.bary, b.bary)):
+            np.testing.assert_array_equal(x, y)
+        assert_paths_agree(scattered, cam)
+    small = zoo.terrain(cells=48)
+    perm = np.random.default_rng(2).permutation(len(small.vertices))
+    assert not scattered_vertex_order(perm[small.faces])

@@ -60,6 +60,18 @@ class Mesh:
     def to_trimesh(self) -> trimesh.Trimesh:
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
 
+    def engine_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(vertices, faces) for the engine: the same faces in the same order, each with its vertices in
+        the same order and with the same coordinates, but for a big mesh whose vertices lie far from the
+        order its faces use them in, renumbered in order of first use (``vertex_fetch_order``), so that a
+        view's passes over its faces in face order read the vertices nearly sequentially. Face ids,
+        barycentrics and every hit are unchanged; only vertex ids differ from ``vertices`` and ``faces``.
+        """
+        if not scattered_vertex_order(self.faces):
+            return self.vertices, self.faces
+        order, faces = vertex_fetch_order(self.faces, len(self.vertices))
+        return np.ascontiguousarray(self.vertices[order]), faces
+
 
 def _zero_area(vertices, faces):
     """(F,) bool: faces of exactly zero area in float64, (B-A) x (C-A) == 0 relative to their first vertex.
@@ -88,6 +100,44 @@ def _zero_area_parts(counter, n_parts, vertices, faces, out):
             ny = e1z * e2x - e1x * e2z
             nz = e1x * e2y - e1y * e2x
             out[f] = nx == 0.0 and ny == 0.0 and nz == 0.0
+
+
+#: Meshes from this many faces have their vertices renumbered for the engine when their order is scattered
+#: (``Mesh.engine_arrays``): as ``frustum.GROUP_MIN_FACES``, where a view's passes are over many faces.
+RENUMBER_MIN_FACES = 200_000
+#: Scattered: the median jump in vertex id between consecutive faces' first vertices exceeds this many
+#: vertices (24 bytes each: 1024 of them span 24 KiB, within a core's L1 and L2 caches). A mesh written
+#: strip by strip or cell by cell jumps by a few ids; the zoo's 6.4M-face subdivided mesh by 611,329.
+SCATTERED_VERTEX_JUMP = 1024
+
+
+def scattered_vertex_order(faces: np.ndarray) -> bool:
+    """Whether a big mesh's faces read their vertices far apart, in the order of the faces (median jump
+    of the first vertex id between consecutive faces above ``SCATTERED_VERTEX_JUMP``)."""
+    if faces.shape[0] < RENUMBER_MIN_FACES:
+        return False
+    jumps = np.abs(np.diff(faces[:, 0].astype(np.int64)))
+    return bool(np.median(jumps) > SCATTERED_VERTEX_JUMP)
+
+
+@njit(cache=True)
+def vertex_fetch_order(faces, n_vertices):
+    """Vertex ids in order of first use by ``faces`` (face by face, corner by corner), and ``faces``
+    renumbered to them: (order (U,) int64 of the U used vertices, faces (F, 3) int32). Unused vertices
+    are left out. ``vertices[order][new_faces] == vertices[faces]`` exactly."""
+    new_id = np.full(n_vertices, -1, np.int32)
+    order = np.empty(n_vertices, np.int64)
+    out = np.empty((faces.shape[0], 3), np.int32)
+    k = 0
+    for f in range(faces.shape[0]):
+        for j in range(3):
+            v = faces[f, j]
+            if new_id[v] < 0:
+                new_id[v] = k
+                order[k] = v
+                k += 1
+            out[f, j] = new_id[v]
+    return order[:k], out
 
 
 def _used_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:

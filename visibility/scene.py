@@ -69,6 +69,8 @@ class Scene:
             raise ValueError(f"bvh must be one of {BVH_MODES}, got {bvh!r}")
         self.bvh_mode = bvh
         self.face_ok = ~self.mesh.degenerate
+        # the engine's copy: the same faces, vertices renumbered for locality where their order is scattered
+        self._vertices, self._faces = self.mesh.engine_arrays()
         self._bvh = None
         self._bvh_debt_s = 0.0
         self._grids: dict = {}
@@ -81,14 +83,14 @@ class Scene:
     def bvh(self):
         """The BVH over the faces (binned SAH), built on first use and kept."""
         if self._bvh is None:
-            self._bvh = BVH(self.mesh.vertices, self.mesh.faces, self.face_ok)
+            self._bvh = BVH(self._vertices, self._faces, self.face_ok)
         return self._bvh
 
     @cached_property
     def face_groups(self):
         """The mesh's faces in groups with one box each (``frustum.FaceGroups``), for culling the views of a
         big mesh; None where they would not pay. Made on first use and kept."""
-        return FaceGroups.for_mesh(self.mesh.vertices, self.mesh.faces, self.face_ok)
+        return FaceGroups.for_mesh(self._vertices, self._faces, self.face_ok)
 
     def _bvh_build_cpu_s(self) -> float:
         """An estimate of the BVH's build, CPU seconds."""
@@ -121,7 +123,7 @@ class Scene:
         saving = 0.0
         for k in picks:
             cam = cameras[k]
-            n_cull = central.faces_after_cull(self.mesh.vertices, self.mesh.faces, self.face_ok, cam.R, cam.K,
+            n_cull = central.faces_after_cull(self._vertices, self._faces, self.face_ok, cam.R, cam.K,
                                               cam.width, cam.height, cam.center, groups=self.face_groups)
             rays = cam.width * cam.height
             if central.choose_path(n_cull, rays) == "bvh":
@@ -167,7 +169,7 @@ class Scene:
             views, distance, invalid = self._direction_views(camera)
             t1 = time.perf_counter()
             face_id, t, depth, bary, stats = central.cast_directions(
-                self.mesh.vertices, self.mesh.faces, self.face_ok, camera.R, camera.width, camera.height,
+                self._vertices, self._faces, self.face_ok, camera.R, camera.width, camera.height,
                 camera.center, views, cull_back, bvh=bvh, build_bvh=build, path=path, distance=distance,
                 groups=self.face_groups)
         else:
@@ -179,7 +181,7 @@ class Scene:
             t1 = time.perf_counter()
             precision = precision or methods.DEFAULT_PRECISION
             face_id, t, depth, bary, stats = central.cast_camera(
-                self.mesh.vertices, self.mesh.faces, self.face_ok, camera.R, camera.K, camera.width,
+                self._vertices, self._faces, self.face_ok, camera.R, camera.K, camera.width,
                 camera.height, camera.center, xy, valid, cull_back, method, precision, bvh=bvh, build_bvh=build,
                 path=path, scattered=scattered, groups=self.face_groups)
         visible, counts = face_pixel_counts(face_id, self.n_faces)
