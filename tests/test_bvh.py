@@ -935,3 +935,24 @@ class TestPinnedCases:
         F2 = np.concatenate([F, F + len(V)]).astype(np.int32)
         f, _, _, _ = assert_same_as_kernel(V2, F2, np.array([[0.0, -1.0, 0.5]]), np.array([[0.0, 1.0, 0.0]]))
         assert f[0] >= 0
+
+
+def test_casts_from_several_python_threads_at_once_give_the_bits_of_casts_one_by_one():
+    """The traversal kernel releases the GIL, so Python threads can cast through one BVH at the same time;
+    each cast keeps its own scratch rows (the BVH's lock), and every cast gives the bits of the same cast
+    made alone."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    V, F = ico_and_boxes(GEO_OFFSET)
+    rng = np.random.default_rng(12)
+    sets = [hard_rays(V, F, rng, n_random=6000) for _ in range(4)]
+    b = BVH(V, F, np.ones(len(F), bool))
+    alone = [b.cast(o, d, None, False) for o, d in sets]
+    with ThreadPoolExecutor(4) as pool:
+        for _ in range(3):
+            together = list(pool.map(lambda od: b.cast(od[0], od[1], None, False), sets))
+            for x, y in zip(alone, together):
+                for k in range(4):
+                    assert np.array_equal(x[k], y[k])
+    import pickle
+    assert np.array_equal(pickle.loads(pickle.dumps(b)).cast(*sets[0], None, False)[0], alone[0][0])
