@@ -76,9 +76,7 @@ def _cell_misses_scene(boxes, origin, R, fx, skew, cx, fy, cy, x0, x1, y0, y1):
     return True
 
 
-# Loop kernels (``threads``), not ``prange`` loops: loaded from numba's cache, the ``prange`` form of the
-# pinhole loop ran 15-30 % slower than freshly compiled (the 6.4M-face whole view: 108-130 against 93-97 ms,
-# the same code in the same process), while the loop kernel runs at the fresh speed from the cache.
+# Loop kernels, not ``prange`` loops: their speed from numba's cache (the ``threads`` module doc).
 @threads.loop_kernel
 def _cast_pinhole(counter, recf, tri, face, centre, half_diag, stack_size, boxes, origin, R, fx, skew, cx, fy, cy,
                   width, height, cull_back, out_f, out_t, out_depth, out_bary):

@@ -174,9 +174,8 @@ def _setup32(ex, ey, ez, dx, dy, dz, half_diag):
             np.float32(-(ey - py) * np.float64(jy)), np.float32(-(ez - pz) * np.float64(jz)), jx, jy, jz, octant)
 
 
-# A loop kernel (``threads``; error_model="numpy" there: 1 / +-0 is +-inf, as ``_inv``, so the set-up
-# loop has no branch and vectorises), not a ``prange`` loop, which numba's cache loads as slower code
-# (``camera_bvh``).
+# A loop kernel, not a ``prange`` loop: its speed from numba's cache (the ``threads`` module doc). Its
+# error_model="numpy" makes 1 / +-0 +-inf (as ``_inv``), so the set-up loop has no branch and vectorises.
 @threads.loop_kernel
 def _cast(counter, recf, tri, face, centre, half_diag, stack_size, rays, cull_back, hits):
     """Closest hits of the packed ``rays`` (M, 8: origin, direction, unused) into ``hits`` (M, 4): face
