@@ -439,3 +439,63 @@ def test_depth_bucket_steps():
     assert tiles.depth_bucket(0.75) == tiles.depth_bucket(1.0) - 1
     lowest = tiles.depth_bucket(0.0)
     assert lowest == tiles.depth_bucket(-1.0) == tiles.depth_bucket(np.nan) < tiles.depth_bucket(1e-300)
+
+
+# ------------------------------------------- the kernel's accept test without branches, against its steps
+@njit(cache=True)
+def _intersect_step_by_step(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back):
+    """``mt.intersect`` as it was written before its accept test became one expression: each test its own
+    branch, in the order of the numeric policy. The kernel must give these bits for every input."""
+    det, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz = mt.mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
+    if not (det > 0.0 or det < 0.0):
+        return np.inf, 0.0, 0.0
+    if cull_back and det < 0.0:
+        return np.inf, 0.0, 0.0
+    t, u, v = mt.mt_solve(ax, ay, az, dx, dy, dz, 1.0 / det, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz)
+    if not (t > 0.0):
+        return np.inf, 0.0, 0.0
+    w = 1.0 - u - v
+    if u < -mt.EDGE_BAND or v < -mt.EDGE_BAND or w < -mt.EDGE_BAND:
+        return np.inf, 0.0, 0.0
+    if u < mt.EDGE_BAND or v < mt.EDGE_BAND or w < mt.EDGE_BAND:
+        inside, wa, wb, wc, s = mt.watertight_inside(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
+        if not inside:
+            return np.inf, 0.0, 0.0
+        if cull_back and s < 0.0:
+            return np.inf, 0.0, 0.0
+        u = wb / s
+        v = wc / s
+    return t, u, v
+
+
+@njit(cache=True)
+def _both_kernels(p, cull_back):
+    out = np.empty((p.shape[0], 6))
+    for k in range(p.shape[0]):
+        q = p[k]
+        out[k, 0:3] = mt.intersect(q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8], q[9], q[10], q[11],
+                                   cull_back)
+        out[k, 3:6] = _intersect_step_by_step(q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8], q[9], q[10],
+                                              q[11], cull_back)
+    return out
+
+
+_special = st.sampled_from([0.0, -0.0, 1.0, -1.0, 1e-300, 1e300, np.inf, -np.inf, np.nan, 1e-8, 0.5])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.lists(st.one_of(st.floats(-10, 10), _special), min_size=12, max_size=12), min_size=1,
+                max_size=40), st.booleans(), st.integers(0, 3))
+def test_kernel_accept_test_is_the_step_by_step_rule_bit_for_bit(rows, cull_back, shape):
+    """Random, degenerate and non-finite inputs, and near-edge rays (the ray aimed at a point on an edge,
+    nudged): the same (t, u, v) bits, misses included."""
+    p = np.array(rows, dtype=np.float64)
+    if shape:  # aim each ray at a point of an edge, so that the watertight branch runs
+        s = np.linspace(0.0, 1.0, len(p))
+        a, b, c = p[:, 0:3], p[:, 3:6], p[:, 6:9]
+        edge = (a, b, c)[shape - 1]
+        with np.errstate(all="ignore"):
+            target = edge + s[:, None] * ((b, c, a)[shape - 1] - edge) + 1e-9 * np.nan_to_num(p[:, 9:12])
+            p[:, 9:12] = target / np.linalg.norm(target, axis=1, keepdims=True)
+    out = _both_kernels(p, cull_back)
+    assert np.array_equal(out[:, 0:3], out[:, 3:6], equal_nan=True)

@@ -197,7 +197,7 @@ def _tile_zmax(bt, rd, tw, th):
     for j in range(th):
         for i in range(tw):
             q = j * TILE + i
-            zq = bt[q] * rd[q, 3]
+            zq = bt[q] * rd[3, q]
             if zq > z:
                 z = zq
     return z
@@ -239,15 +239,15 @@ def _longest_run(start):
 @njit(cache=True)
 def _hit_buffers(n):
     """Per-thread closest hit (t, face, u, v) and ray (world direction, camera z) of ``n`` pixels."""
-    return np.empty(n), np.empty(n, np.int32), np.empty(n), np.empty(n), np.empty((n, 4))
+    return np.empty(n), np.empty(n, np.int32), np.empty(n), np.empty(n), np.empty((4, n))
 
 
 @njit(cache=True, inline="always")
 def _start_pixel(q, wx, wy, wz, cz, rd, bt, bf):
-    rd[q, 0] = wx
-    rd[q, 1] = wy
-    rd[q, 2] = wz
-    rd[q, 3] = cz
+    rd[0, q] = wx
+    rd[1, q] = wy
+    rd[2, q] = wz
+    rd[3, q] = cz
     bt[q] = np.inf
     bf[q] = -1
 
@@ -296,11 +296,32 @@ def _pixel_range(box, m, tx, ty, tw, th):
 @njit(cache=True, inline="always")
 def _keep_closest(q, f, t, u, v, bt, bf, bu, bv):
     """The closest-hit rule: smaller t, or equal t and a smaller face id."""
-    if t < bt[q] or (t == bt[q] and t < np.inf and f < bf[q]):
-        bt[q] = t
-        bf[q] = f
-        bu[q] = u
-        bv[q] = v
+    # selects, not a branch: which face wins a pixel is unpredictable
+    b_t = bt[q]
+    b_f = bf[q]
+    better = (t < b_t) | ((t == b_t) & (t < np.inf) & (f < b_f))
+    bt[q] = t if better else b_t
+    bf[q] = f if better else b_f
+    bu[q] = u if better else bu[q]
+    bv[q] = v if better else bv[q]
+
+
+@njit(cache=True, inline="always")
+def _lines_of(lines, m):
+    """Candidate ``m``'s three edge lines and margins as one tuple, loaded once per (face, cell)."""
+    return (lines[m, 0], lines[m, 1], lines[m, 2], lines[m, 3], lines[m, 4], lines[m, 5], lines[m, 6], lines[m, 7],
+            lines[m, 8], lines[m, 9], lines[m, 10], lines[m, 11])
+
+
+@njit(cache=True, inline="always")
+def _may_hit(ln, u, v, zf, z_hit):
+    """``frustum.pretest`` and the depth early out in one expression without branches: the pixel at (u, v)
+    whose current hit lies at depth ``z_hit`` may hit the face of lines ``ln`` and depth bound ``zf``."""
+    e0 = ln[0] * u + ln[1] * v + ln[2]
+    e1 = ln[4] * u + ln[5] * v + ln[6]
+    e2 = ln[8] * u + ln[9] * v + ln[10]
+    inside = (ln[3] < 0.0) | ((e0 >= -ln[3]) & (e1 >= -ln[7]) & (e2 >= -ln[11]))
+    return inside & (not (zf > z_hit))
 
 
 @njit(cache=True)
@@ -310,7 +331,7 @@ def _write_tile(tx, ty, tw, th, width, bt, bf, bu, bv, rd, out_f, out_t, out_dep
             q = j * TILE + i
             p = (ty + j) * width + tx + i
             if bf[q] >= 0:
-                _write(p, bf[q], bt[q], bu[q], bv[q], rd[q, 3], out_f, out_t, out_depth, out_bary)
+                _write(p, bf[q], bt[q], bu[q], bv[q], rd[3, q], out_f, out_t, out_depth, out_bary)
             else:
                 _write_miss(p, out_f, out_t, out_depth, out_bary)
 
@@ -335,6 +356,7 @@ def cast_pinhole_tiles(counter, verts, origin, faces, cand, box, zmin, lines, ce
     max_list = _longest_run(cell_start)
     ox, oy, oz = origin[0], origin[1], origin[2]
     bt, bf, bu, bv, rd = _hit_buffers(TILE * TILE)
+    sel = np.empty(TILE * TILE, np.int64)
     lst = np.empty(max_list, np.int32)
     lst_zmin = np.empty(max_list)
     while True:
@@ -370,16 +392,18 @@ def cast_pinhole_tiles(counter, verts, origin, faces, cand, box, zmin, lines, ce
                 f = cand[m]
                 zf = zmin[m] * (1.0 - EARLY_OUT_REL)
                 ax, ay, az, bx, by, bz, cx_, cy_, cz_ = _face_vertices(verts, ox, oy, oz, faces, f)
+                ln = _lines_of(lines, m)
+                n_sel = 0
                 for j in range(j0, j1 + 1):
                     for i in range(i0, i1 + 1):
                         q = (j - ty) * TILE + (i - tx)
-                        if zf > bt[q] * rd[q, 3]:
-                            continue
-                        if not pretest(lines, m, float(i), float(j)):
-                            continue
-                        t, u, v = intersect(ax, ay, az, bx, by, bz, cx_, cy_, cz_,
-                                            rd[q, 0], rd[q, 1], rd[q, 2], cull_back)
-                        _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
+                        sel[n_sel] = q
+                        n_sel += _may_hit(ln, float(i), float(j), zf, bt[q] * rd[3, q])
+                for e in range(n_sel):
+                    q = sel[e]
+                    t, u, v = intersect(ax, ay, az, bx, by, bz, cx_, cy_, cz_,
+                                        rd[0, q], rd[1, q], rd[2, q], cull_back)
+                    _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
             _write_tile(tx, ty, tw, th, width, bt, bf, bu, bv, rd, out_f, out_t, out_depth, out_bary)
 
 
@@ -424,6 +448,7 @@ def cast_scattered_cells(counter, verts, origin, faces, cand, box, zmin, lines, 
     ox, oy, oz = origin[0], origin[1], origin[2]
     bt, bf, bu, bv, rd = _hit_buffers(max_pix)
     dfac = np.empty(max_pix)
+    sel = np.empty(max_pix, np.int64)
     lst = np.empty(max_list, np.int32)
     keys = np.empty(max_list, np.int64)
     while True:
@@ -458,18 +483,19 @@ def cast_scattered_cells(counter, verts, origin, faces, cand, box, zmin, lines, 
                 i1 = sub_index(u1, x0, sub, si_first, ns)
                 j0 = sub_index(v0, y0, sub, sj_first, ns)
                 j1 = sub_index(v1, y0, sub, sj_first, ns)
+                ln = _lines_of(lines, m)
                 for sj in range(j0, j1 + 1):
                     row = base + sj * ns
+                    n_sel = 0
                     for q in range(sub_start[row + i0] - p0, sub_start[row + i1 + 1] - p0):
                         x = cell_uv[p0 + q, 0]
                         y = cell_uv[p0 + q, 1]
-                        if x < u0 or x > u1 or y < v0 or y > v1:
-                            continue
-                        if zf > bt[q] * rd[q, 3]:
-                            continue
-                        if not pretest(lines, m, x, y):
-                            continue
-                        t, u, v = intersect(ax, ay, az, bx, by, bz, cx_, cy_, cz_, rd[q, 0], rd[q, 1], rd[q, 2],
+                        ok = (x >= u0) & (x <= u1) & (y >= v0) & (y <= v1) & _may_hit(ln, x, y, zf, bt[q] * rd[3, q])
+                        sel[n_sel] = q
+                        n_sel += ok
+                    for e in range(n_sel):
+                        q = sel[e]
+                        t, u, v = intersect(ax, ay, az, bx, by, bz, cx_, cy_, cz_, rd[0, q], rd[1, q], rd[2, q],
                                             cull_back)
                         _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
             _write_cell_rays(pix_list, p0, npix, bt, bf, bu, bv, dfac, out_f, out_t, out_depth, out_bary)
@@ -546,7 +572,7 @@ def cast_pinhole_tiles_method(counter, verts, verts_cam, faces, cand, box, zmin,
                 for j in range(j0, j1 + 1):
                     for i in range(i0, i1 + 1):
                         q = (j - ty) * TILE + (i - tx)
-                        if zf > bt[q] * rd[q, 3]:
+                        if zf > bt[q] * rd[3, q]:
                             continue
                         if not pretest(lines, m, float(i), float(j)):
                             continue
@@ -600,14 +626,14 @@ def cast_scattered_cells_method(counter, verts, verts_cam, faces, cand, box, zmi
                     y = cell_uv[p0 + q, 1]
                     if x < u0 or x > u1 or y < v0 or y > v1:
                         continue
-                    if zf > bt[q] * rd[q, 3]:
+                    if zf > bt[q] * rd[3, q]:
                         continue
                     if not pretest(lines, m, x, y):
                         continue
                     t, u, v = method_hit(code, ax, ay, az, bx, by, bz, cx_, cy_, cz_, pa, pb, pc,
                                          rf[q, 0], rf[q, 1], rf[q, 2], rf[q, 3], rf[q, 4], rf[q, 5], cull_back)
                     _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
-            _write_cell_rays(pix_list, p0, npix, bt, bf, bu, bv, rd[:, 3], out_f, out_t, out_depth, out_bary)
+            _write_cell_rays(pix_list, p0, npix, bt, bf, bu, bv, rd[3], out_f, out_t, out_depth, out_bary)
 
 
 def miss_outputs(n):

@@ -141,22 +141,20 @@ def intersect(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, cull_back):
         Hit distance and barycentrics; ``t = inf`` on a miss.
     """
     det, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz = mt_det(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
-    if not (det > 0.0 or det < 0.0):  # zero or NaN: ray in the plane, or a zero-area face
-        return INF, 0.0, 0.0
-    if cull_back and det < 0.0:
-        return INF, 0.0, 0.0
-    t, u, v = mt_solve(ax, ay, az, dx, dy, dz, 1.0 / det, e1x, e1y, e1z, e2x, e2y, e2z, px, py, pz)
-    if not (t > 0.0):
-        return INF, 0.0, 0.0
+    # The accept test as one expression of comparisons (no branch per test): where the ray misses is
+    # unpredictable, and the tile loops run this once per pixel and face. The same tests as written out
+    # one by one: det neither zero nor NaN (nor negative when culling), t > 0, and no barycentric below
+    # -EDGE_BAND (``not (x < -EDGE_BAND)``, so a NaN passes, as it did).
+    det_ok = (det > 0.0) | ((det < 0.0) & (not cull_back))
+    t, u, v = mt_solve(ax, ay, az, dx, dy, dz, 1.0 / (det if det_ok else 1.0), e1x, e1y, e1z, e2x, e2y, e2z,
+                       px, py, pz)
     w = 1.0 - u - v
-    if u < -EDGE_BAND or v < -EDGE_BAND or w < -EDGE_BAND:
-        return INF, 0.0, 0.0
-    if u < EDGE_BAND or v < EDGE_BAND or w < EDGE_BAND:
+    hit = det_ok & (t > 0.0) & (not (u < -EDGE_BAND)) & (not (v < -EDGE_BAND)) & (not (w < -EDGE_BAND))
+    if hit & ((u < EDGE_BAND) | (v < EDGE_BAND) | (w < EDGE_BAND)):
         inside, wa, wb, wc, s = watertight_inside(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz)
         if not inside:
             return INF, 0.0, 0.0
         if cull_back and s < 0.0:
             return INF, 0.0, 0.0
-        u = wb / s
-        v = wc / s
-    return t, u, v
+        return t, wb / s, wc / s
+    return (t if hit else INF), (u if hit else 0.0), (v if hit else 0.0)
