@@ -72,3 +72,34 @@ def test_one_thread_and_two_give_the_same_bits(two_threads, dist):
     f2, t2, p2 = _cast(two_threads, camera, mesh)
     assert (f1 >= 0).sum() > 1000
     assert np.array_equal(f1, f2) and np.array_equal(t1, t2) and p1 == p2
+
+
+def test_helpers_that_slept_run_the_next_loop(two_threads):
+    """A helper spins for ``SPIN_S`` after a loop, then sleeps: the loop after a pause still runs on every
+    thread, once each."""
+    import threading
+    import time
+
+    for pause in (0.0, 10 * threads.SPIN_S, 0.0):
+        idents = []
+        threads.run(lambda counter: idents.append(threading.get_ident()))
+        assert len(idents) == two_threads and len(set(idents)) == two_threads
+        time.sleep(pause)
+
+
+def test_loops_from_several_python_threads_each_run_whole(two_threads):
+    """Casts from several Python threads hand their loops over one at a time; each loop's parts are all
+    claimed, exactly once."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    n, rounds = 700, 25
+
+    def many(_):
+        claims, work = np.zeros(n, np.int64), np.zeros(n)
+        for _ in range(rounds):
+            threads.run(_count_claims, n, claims, work)
+        return claims
+
+    with ThreadPoolExecutor(4) as pool:
+        for claims in pool.map(many, range(4)):
+            assert np.all(claims == rounds)
