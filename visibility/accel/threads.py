@@ -1,5 +1,5 @@
 """The per-view loops' threads: each loop one plain numba kernel (``nogil``), run at once on this thread
-and on a small pool's, the threads taking the loop's parts one at a time from a shared counter.
+and on helper threads (``_Team``), the threads taking the loop's parts one at a time from a shared counter.
 
 Why not numba's ``prange``: its parallel transform compiles a loop's body twice (the function and its
 gufunc) and lowers each parfor for seconds more, and the first run after an install waits for it. The
@@ -16,12 +16,14 @@ loaded from numba's cache, their ``prange`` forms ran 15-30 % slower than freshl
 in the same process; a 6.4M-face whole view, 108-130 against 93-97 ms), the loop kernels at the fresh
 speed. The BVH's build stays ``prange``: no default run's first view needs it.
 
-Handing a loop to the other threads: they wait for the next loop by spinning on a generation word
-(``_wait_for``, without the GIL) for ``SPIN_S`` after their last one, then sleep on a condition. A view's
-set-up and loops follow one another within microseconds, so they mostly find their helpers awake: on
-this 2-core VM, waking a sleeping thread and waiting for its reply took 80-90 us, and a
-``ThreadPoolExecutor`` round of an empty loop 117 us against 3.4 us for calling it directly; a fisheye
-view cast through five cube faces runs 23 loops.
+Handing a loop to the helpers: they wait for the next loop by spinning on a generation word without the
+GIL (``_next_loop``) for ``SPIN_S`` after their last one, then sleep on a condition; the caller waits for
+them the same way (``_wait_finished``). A view's set-up and loops follow one another within microseconds,
+so the helpers are mostly still awake: on this 2-core VM, waking a sleeping thread and waiting for its
+reply took 80-90 us; a loop of 170 us of work on two threads took 69-118 us beyond half of it through a
+``ThreadPoolExecutor``, 10-32 us with spinning helpers. A fisheye cast through five cube faces runs 23
+loops. Loops from several Python threads run one after another (``_run_lock``; ``run`` is not
+re-entrant).
 """
 
 from __future__ import annotations
@@ -96,18 +98,49 @@ def _wait_for(word, at_least, spins):
     return v
 
 
+@intrinsic
+def _store(typingctx, word, value):
+    """``word[0] = value`` as one atomic step (sequentially consistent)."""
+    if not (isinstance(word, types.Array) and word.dtype == types.int64 and word.ndim == 1):
+        return None
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], ary, [context.get_constant(types.intp, 0)])
+        builder.store_atomic(args[1], ptr, "seq_cst", 8)
+        return context.get_dummy_value()
+
+    return types.none(word, types.int64), codegen
+
+
 @njit(cache=True, nogil=True)
-def _next_loop(done, gen, seen, counter, spins):
-    """A helper between two loops, without the GIL: reports the last one done (``done += 1``, ``seen`` > 0),
-    spins until a loop after ``seen`` is published in ``gen`` (at most ``spins`` reads), then until the
-    caller has claimed its first part from ``counter``, so that it has left the GIL (at most ``spins // 16``
-    reads: a loop in Python claims nothing). Returns ``gen``'s value, ``seen`` on a timeout."""
-    if seen > 0:
-        _fetch_add(done)
+def _next_loop(finished, gen, seen, counters, spins):
+    """A helper between two loops, without the GIL: reports loop ``seen`` finished (``finished[0]``), spins
+    until a later loop is published in ``gen`` (at most ``spins`` reads), then until the caller has claimed
+    its first part from that loop's counter (``counters``, ``RING`` words 8 apart), so that it has left the
+    GIL (at most ``spins // 16`` reads: a loop in Python claims nothing). Returns ``gen``'s value, ``seen``
+    on a timeout."""
+    _store(finished, seen)
     g = _wait_for(gen, seen + 1, spins)
     if g > seen:
-        _wait_for(counter, 1, spins // 16)
+        k = 8 * (g % RING)
+        _wait_for(counters[k:k + 1], 1, spins // 16)
     return g
+
+
+@njit(cache=True, nogil=True)
+def _wait_finished(finished, workers, g, spins):
+    """Spin (without the GIL) until every helper has finished loop ``g`` (its word ``finished[8 k] >= g``),
+    at most ``spins`` rounds; returns whether they have."""
+    for _ in range(spins):
+        done = True
+        for k in range(workers):
+            if _load(finished[8 * k:8 * k + 1]) < g:
+                done = False
+                break
+        if done:
+            return True
+    return False
 
 
 @njit(cache=True, nogil=True)
@@ -155,51 +188,59 @@ def _spins(seconds: float) -> int:
     return max(1, int(seconds * _SPINS_PER_S))
 
 
+#: Counters a team cycles through, one per loop: a loop a caller abandoned (an interrupt while it waited)
+#: may still run on a helper, and must not claim the parts of the next one.
+RING = 4
+
+
 class _Team:
-    """``workers`` helper threads that run each loop handed to them with the caller (``run``). A loop is
-    published by bumping ``gen``; each helper reports it done by bumping ``done``. Every handover happens
-    in ``_next_loop`` and ``_wait_for``, outside the GIL, so that neither side waits to take it from a
-    thread that is about to let it go (CPython's GIL sleeps its waiters: 40 us a wake here)."""
+    """``workers`` helper threads that run each loop handed to them with the caller (``run``). Loop ``g`` is
+    published by bumping ``gen`` to ``g``; helper k reports it finished by writing ``g`` to its word of
+    ``finished``. Every handover happens in ``_next_loop`` and ``_wait_finished``, outside the GIL, so that
+    neither side waits to take it from a thread that is about to let it go (CPython's GIL sleeps its
+    waiters: about 40 us a wake here)."""
 
     def __init__(self, workers: int):
         self.workers = workers
         self.gen = np.zeros(8, np.int64)  # each word on its own cache line
-        self.done = np.zeros(8, np.int64)
-        self.counter = np.zeros(8, np.int64)
+        self.finished = np.zeros(8 * workers, np.int64)
+        self.counters = np.zeros(8 * RING, np.int64)
         self.job = None
         self.wake = threading.Condition()
         self.spins = _spins(SPIN_S)
         for k in range(workers):
-            threading.Thread(target=self._serve, name=f"visibility-loop-{k}", daemon=True).start()
+            threading.Thread(target=self._serve, args=(k,), name=f"visibility-loop-{k}", daemon=True).start()
 
-    def _serve(self):
+    def _serve(self, k):
+        mine = self.finished[8 * k:8 * k + 1]
         seen = 0
         while True:
-            g = int(_next_loop(self.done, self.gen, seen, self.counter, self.spins))
+            g = int(_next_loop(mine, self.gen, seen, self.counters, self.spins))
             if g == seen:  # no loop within the spin: sleep until one is published
                 with self.wake:
                     while int(self.gen[0]) == seen:
                         self.wake.wait()
-                g = int(self.gen[0])
-            seen = g
-            loop, args, errors = self.job
+            # the latest loop (a loop published and abandoned meanwhile is skipped: its caller has gone)
+            g, loop, counter, args, errors = self.job
             try:
-                loop(self.counter, *args)
+                loop(counter, *args)
             except BaseException as exc:  # raised in the caller by ``run``
                 errors.append(exc)
+            seen = g
 
     def run(self, loop, args):
         errors = []
-        target = int(self.done[0]) + self.workers
-        self.job = (loop, args, errors)
-        self.counter[0] = 0
+        g = int(self.gen[0]) + 1
+        counter = self.counters[8 * (g % RING):8 * (g % RING) + 1]
+        counter[0] = 0
+        self.job = (g, loop, counter, args, errors)
         with self.wake:
             _fetch_add_py(self.gen)
             self.wake.notify_all()
         try:
-            loop(self.counter, *args)
+            loop(counter, *args)
         finally:
-            while int(_wait_for(self.done, target, self.spins)) < target:
+            while not _wait_finished(self.finished, self.workers, g, self.spins):
                 time.sleep(20e-6)
         if errors:
             raise errors[0]
