@@ -74,13 +74,12 @@ def test_one_thread_and_two_give_the_same_bits(two_threads, dist):
     assert np.array_equal(f1, f2) and np.array_equal(t1, t2) and p1 == p2
 
 
-def test_helpers_that_slept_run_the_next_loop(two_threads):
-    """A helper spins for ``SPIN_S`` after a loop, then sleeps: the loop after a pause still runs on every
-    thread, once each."""
+def test_every_thread_runs_each_loop_once_after_a_pause(two_threads):
+    """The pool's threads, idle for a while between loops, still run each loop: once on every thread."""
     import threading
     import time
 
-    for pause in (0.0, 10 * threads.SPIN_S, 0.0):
+    for pause in (0.0, 0.01, 0.0):
         idents = []
         threads.run(lambda counter: idents.append(threading.get_ident()))
         assert len(idents) == two_threads and len(set(idents)) == two_threads
@@ -88,8 +87,7 @@ def test_helpers_that_slept_run_the_next_loop(two_threads):
 
 
 def test_loops_from_several_python_threads_each_run_whole(two_threads):
-    """Casts from several Python threads hand their loops over one at a time; each loop's parts are all
-    claimed, exactly once."""
+    """Loops run from several Python threads at once: each loop's parts are all claimed, exactly once."""
     from concurrent.futures import ThreadPoolExecutor
 
     n, rounds = 700, 25
