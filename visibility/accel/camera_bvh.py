@@ -20,7 +20,7 @@ from numba import njit
 from calib.rays import normalized_to_ray, pixel_to_normalized
 
 from . import threads
-from .bvh import LEAF_WIDTH, WIDTH, trace_ray
+from .bvh import WIDTH, trace_ray, trace_scratch
 from .tiles import TILE, _write, _write_miss, cell_ray, ray_sources
 
 #: A box lies outside a cell's plane when its nearest corner is beyond this share of the plane's scale
@@ -84,8 +84,7 @@ def _cast_pinhole(counter, recf, tri, face, centre, half_diag, stack_size, boxes
     nx = (width + TILE - 1) // TILE
     ny = (height + TILE - 1) // TILE
     ox, oy, oz = origin[0], origin[1], origin[2]
-    stack = np.empty(stack_size + WIDTH, np.int64)
-    tuv = np.empty(3 * LEAF_WIDTH)
+    stack, tuv = trace_scratch(stack_size)
     while True:
         row = threads.claim(counter)
         if row >= ny:
@@ -121,8 +120,7 @@ def _cast_scattered(counter, recf, tri, face, centre, half_diag, stack_size, box
     """The cells of a scattered view, one at a time from ``counter``."""
     n_cells = pix_start.shape[0] - 1
     ox, oy, oz = origin[0], origin[1], origin[2]
-    stack = np.empty(stack_size + WIDTH, np.int64)
-    tuv = np.empty(3 * LEAF_WIDTH)
+    stack, tuv = trace_scratch(stack_size)
     while True:
         c = threads.claim(counter)
         if c >= n_cells:
@@ -141,14 +139,10 @@ def _cast_scattered(counter, recf, tri, face, centre, half_diag, stack_size, box
                 _write(pix_list[q], f, t, u, v, df, out_f, out_t, out_depth, out_bary)
 
 
-def _stack_size(bvh):
-    return (WIDTH - 1) * (bvh.depth + 2) + 2
-
-
 def cast_pinhole(bvh, origin, R, fx, skew, cx, fy, cy, width, height, cull_back, out_f, out_t, out_depth, out_bary):
     """Every pixel of a pinhole view through ``bvh``: writes the closest hit or the miss values into the
     flat ``out_*`` arrays (row-major)."""
-    threads.run(_cast_pinhole, bvh.records, bvh.leaf_tri, bvh.leaf_face, bvh.centre, bvh.half_diag, _stack_size(bvh),
+    threads.run(_cast_pinhole, bvh.records, bvh.leaf_tri, bvh.leaf_face, bvh.centre, bvh.half_diag, bvh.stack_size,
                 root_boxes(bvh), np.ascontiguousarray(origin, dtype=np.float64), R, fx, skew, cx, fy, cy,
                 width, height, bool(cull_back), out_f, out_t, out_depth, out_bary)
 
@@ -161,6 +155,6 @@ def cast_scattered(bvh, origin, R, fx, skew, cx, fy, cy, sp, camera_R, cull_back
     sources = ray_sources(sp)
     rects = sp.cell_rects()
     threads.run(_cast_scattered, bvh.records, bvh.leaf_tri, bvh.leaf_face, bvh.centre, bvh.half_diag,
-                _stack_size(bvh), root_boxes(bvh), np.ascontiguousarray(origin, dtype=np.float64), R, fx, skew, cx,
+                bvh.stack_size, root_boxes(bvh), np.ascontiguousarray(origin, dtype=np.float64), R, fx, skew, cx,
                 fy, cy, rects, sp.pix_start, sp.pix_list, *sources, np.ascontiguousarray(camera_R, dtype=np.float64),
                 bool(cull_back), out_f, out_t, out_depth, out_bary)

@@ -37,7 +37,8 @@ from .layout import (CHILD, COUNT_BITS, COUNT_MASK, LEAF_WIDTH, MAX_REF, REC_WOR
                      aligned_rows, collapse, gather_leaves, number_leaves)
 from .order import RAY_BATCH, SORT_MIN_RAYS, _inv, _sort_rays, _unsort_hits, unit_rays
 from .simd import _box_lanes, _box_lanes32, _box_lanes_scalar, _box_push, _box_push32
-from .traverse import BOX_PAD_REL, BOX_PAD_REL32, INV_MAX, RAY_CHUNK, TAME_MAX, UNIT_TOL, _cast, trace_ray
+from .traverse import (BOX_PAD_REL, BOX_PAD_REL32, INV_MAX, RAY_CHUNK, TAME_MAX, UNIT_TOL, _cast, trace_ray,
+                       trace_scratch)
 
 
 class BVH:
@@ -182,8 +183,14 @@ class BVH:
                             b1 - b0 >= SORT_MIN_RAYS, normalise, rays)
         rays, hits = rays[:m], hits[:m]
         threads.run(_cast, self.records, self.leaf_tri, self.leaf_face, self.centre, self.half_diag,
-                    (WIDTH - 1) * (self.depth + 2) + 2, rays, bool(cull_back), hits)
+                    self.stack_size, rays, bool(cull_back), hits)
         _unsort_hits(hits, pos, *(x[b0:b1] for x in out))
+
+    @property
+    def stack_size(self) -> int:
+        """Child keys a traversal's stack holds at most: each record on a root-to-leaf path leaves at most
+        WIDTH - 1 of its hit children waiting (``trace_scratch`` adds room for a record's pushes)."""
+        return (WIDTH - 1) * (self.depth + 2) + 2
 
     def _scratch_rows(self, m):
         """The packed rays (m, 8) and hits (m, 4) of a batch: views of buffers kept for the next cast
@@ -202,7 +209,7 @@ class BVH:
         return state
 
 
-__all__ = ["BVH", "trace_ray", "unit_rays", "LEAF_WIDTH", "WIDTH", "CHILD", "COUNT_BITS", "COUNT_MASK",
+__all__ = ["BVH", "trace_ray", "trace_scratch", "unit_rays", "LEAF_WIDTH", "WIDTH", "CHILD", "COUNT_BITS", "COUNT_MASK",
            "MAX_LEAF_SIZE", "BOX_PAD_REL", "BOX_PAD_REL32", "INV_MAX", "TAME_MAX", "UNIT_TOL", "RAY_BATCH",
            "SORT_MIN_RAYS", "RAY_CHUNK", "REC_WORDS", "MAX_REF", "aligned_rows", "aligned_records", "_inv",
            "_box_lanes", "_box_lanes32", "_box_lanes_scalar", "_box_push", "_box_push32"]

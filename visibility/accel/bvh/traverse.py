@@ -174,6 +174,13 @@ def _setup32(ex, ey, ez, dx, dy, dz, half_diag):
             np.float32(-(ey - py) * np.float64(jy)), np.float32(-(ez - pz) * np.float64(jz)), jx, jy, jz, octant)
 
 
+@njit(cache=True)
+def trace_scratch(stack_size):
+    """One thread's scratch for ``trace_ray``: the stack of child keys (``stack_size`` + WIDTH,) int64, room
+    for a record's pushes beyond the deepest level, and the leaf test's (t, u, v) lanes (3 LEAF_WIDTH,)."""
+    return np.empty(stack_size + WIDTH, np.int64), np.empty(3 * LEAF_WIDTH)
+
+
 # A loop kernel, not a ``prange`` loop: its speed from numba's cache (the ``threads`` module doc). Its
 # error_model="numpy" makes 1 / +-0 +-inf (as ``_inv``), so the set-up loop has no branch and vectorises.
 @threads.loop_kernel
@@ -187,8 +194,7 @@ def _cast(counter, recf, tri, face, centre, half_diag, stack_size, rays, cull_ba
     c1 = centre[1]
     c2 = centre[2]
     flat = rays.reshape(-1)
-    stack = np.empty(stack_size + WIDTH, np.int64)
-    tuv = np.empty(3 * LEAF_WIDTH)
+    stack, tuv = trace_scratch(stack_size)
     while True:
         ch = threads.claim(counter)
         if ch >= n_chunks:
@@ -264,8 +270,8 @@ def _trace_far(recf, tri, face, centre, half_diag, stack, tuv, ox, oy, oz, dx, d
 @njit(cache=True, inline="always", error_model="numpy")
 def trace_ray(recf, tri, face, centre, half_diag, stack, tuv, ox, oy, oz, dx, dy, dz, cull_back):
     """Closest hit (face id, t, u, v) of one ray: ``_cast``'s work for a single ray, with its set-up
-    done here (scalar). ``stack`` (stack size + WIDTH,) int64 and ``tuv`` (3 LEAF_WIDTH,) are scratch. The
-    same hits as ``_cast`` for the same ray: the box tests only decide which leaves are tested."""
+    done here (scalar), into the scratch of ``trace_scratch(bvh.stack_size)``. The same hits as ``_cast`` for
+    the same ray: the box tests only decide which leaves are tested."""
     ex = ox - centre[0]
     ey = oy - centre[1]
     ez = oz - centre[2]
