@@ -271,10 +271,9 @@ def _face_regions_range(lo, hi, vertices, origin, faces, candidates, face_ok, R,
         # a lower bound on depth from the vertices, lowered by their rounding
         zv = min(Z0 - ZMIN_EPS * a0, Z1 - ZMIN_EPS * a1, Z2 - ZMIN_EPS * a2)
         front = Z0 > FRONT_REL * a0 and Z1 > FRONT_REL * a1 and Z2 > FRONT_REL * a2
-        # oriented edge lines through the centre, on the normalised plane
+        # oriented edge lines through the centre, on the normalised plane (the other two below, once the
+        # face is known to need them)
         l12x, l12y, l12z = _cross(X1, Y1, Z1, X2, Y2, Z2)
-        l20x, l20y, l20z = _cross(X2, Y2, Z2, X0, Y0, Z0)
-        l01x, l01y, l01z = _cross(X0, Y0, Z0, X1, Y1, Z1)
         det = X0 * l12x + Y0 * l12y + Z0 * l12z
         oriented = abs(det) > 3.0 * LINE_ERR * a0 * a1 * a2
         if oriented and cull_back and det > 0.0:
@@ -295,6 +294,9 @@ def _face_regions_range(lo, hi, vertices, origin, faces, candidates, face_ok, R,
             if bu1 + pad < u0 or bu0 - pad > u1 or bv1 + pad < v0 or bv0 - pad > v1:
                 continue  # wholly outside the frustum
             inside = bu0 - pad >= u0 and bu1 + pad <= u1 and bv0 - pad >= v0 and bv1 + pad <= v1
+            if inside and oriented and pixel_grid and (math.floor(bu1 + pad) < math.ceil(bu0 - pad) or
+                                                       math.floor(bv1 + pad) < math.ceil(bv0 - pad)):
+                continue  # between pixel centres: no ray of the view meets it (lines[m, 3] stays -1)
         if not oriented:
             # seen edge-on, or through the centre: no lines
             if front:
@@ -310,6 +312,8 @@ def _face_regions_range(lo, hi, vertices, origin, faces, candidates, face_ok, R,
                 box[m, 3] = v1
             keep[m] = True
             continue
+        l20x, l20y, l20z = _cross(X2, Y2, Z2, X0, Y0, Z0)
+        l01x, l01y, l01z = _cross(X0, Y0, Z0, X1, Y1, Z1)
         sgn = 1.0 if det > 0.0 else -1.0
         ok = _set_line(lines, m, np.int64(0), l12x, l12y, l12z, sgn, LINE_ERR * a1 * a2 * reach, kt, extra)
         ok &= _set_line(lines, m, np.int64(1), l20x, l20y, l20z, sgn, LINE_ERR * a2 * a0 * reach, kt, extra)
@@ -319,10 +323,6 @@ def _face_regions_range(lo, hi, vertices, origin, faces, candidates, face_ok, R,
             continue
         if front and inside:
             # wholly inside: the box of the projected vertices, depth from the vertices
-            if pixel_grid and (math.floor(bu1 + pad) < math.ceil(bu0 - pad) or
-                               math.floor(bv1 + pad) < math.ceil(bv0 - pad)):
-                lines[m, 3] = -1.0
-                continue  # between pixel centres: no ray of the view meets it
             box[m, 0] = bu0 - pad
             box[m, 1] = bu1 + pad
             box[m, 2] = bv0 - pad

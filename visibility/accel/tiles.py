@@ -484,20 +484,22 @@ def cast_scattered_cells(counter, verts, origin, faces, cand, box, zmin, lines, 
                 j0 = sub_index(v0, y0, sub, sj_first, ns)
                 j1 = sub_index(v1, y0, sub, sj_first, ns)
                 ln = _lines_of(lines, m)
+                # every row's pixels into one list, then one M-T loop: an item spans 3.3 sub-cell rows on
+                # average (the fisheye), and each loop's exit is a mispredicted branch
+                n_sel = 0
                 for sj in range(j0, j1 + 1):
                     row = base + sj * ns
-                    n_sel = 0
                     for q in range(sub_start[row + i0] - p0, sub_start[row + i1 + 1] - p0):
                         x = cell_uv[p0 + q, 0]
                         y = cell_uv[p0 + q, 1]
                         ok = (x >= u0) & (x <= u1) & (y >= v0) & (y <= v1) & _may_hit(ln, x, y, zf, bt[q] * rd[3, q])
                         sel[n_sel] = q
                         n_sel += ok
-                    for e in range(n_sel):
-                        q = sel[e]
-                        t, u, v = intersect(ax, ay, az, bx, by, bz, cx_, cy_, cz_, rd[0, q], rd[1, q], rd[2, q],
-                                            cull_back)
-                        _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
+                for e in range(n_sel):
+                    q = sel[e]
+                    t, u, v = intersect(ax, ay, az, bx, by, bz, cx_, cy_, cz_, rd[0, q], rd[1, q], rd[2, q],
+                                        cull_back)
+                    _keep_closest(q, f, t, u, v, bt, bf, bu, bv)
             _write_cell_rays(pix_list, p0, npix, bt, bf, bu, bv, dfac, out_f, out_t, out_depth, out_bary)
 
 
