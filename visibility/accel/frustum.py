@@ -376,15 +376,28 @@ def _face_regions_range(lo, hi, vertices, origin, faces, candidates, face_ok, R,
 
 
 @njit(cache=True, inline="always")
+def lines_of(lines, m):
+    """Candidate ``m``'s row of ``lines`` (three edge lines and margins) as one tuple: loaded once, tested at
+    many pixels (``inside_lines``)."""
+    return (lines[m, 0], lines[m, 1], lines[m, 2], lines[m, 3], lines[m, 4], lines[m, 5], lines[m, 6], lines[m, 7],
+            lines[m, 8], lines[m, 9], lines[m, 10], lines[m, 11])
+
+
+@njit(cache=True, inline="always")
+def inside_lines(ln, u, v):
+    """Can the ray through (u, v) hit the face of lines ``ln`` (``lines_of``)? False only when it lies outside
+    an edge line by more than that line's margin (conservative); always True for a face that keeps no lines.
+    One expression without branches: the tile loops run it per pixel, where its outcome is unpredictable."""
+    e0 = ln[0] * u + ln[1] * v + ln[2]
+    e1 = ln[4] * u + ln[5] * v + ln[6]
+    e2 = ln[8] * u + ln[9] * v + ln[10]
+    return (ln[3] < 0.0) | ((e0 >= -ln[3]) & (e1 >= -ln[7]) & (e2 >= -ln[11]))
+
+
+@njit(cache=True, inline="always")
 def pretest(lines, m, u, v):
-    """Can the ray through (u, v) hit candidate ``m``? False only when it lies outside an edge line by more
-    than that line's margin (conservative)."""
-    if lines[m, 3] < 0.0:
-        return True
-    e0 = lines[m, 0] * u + lines[m, 1] * v + lines[m, 2]
-    e1 = lines[m, 4] * u + lines[m, 5] * v + lines[m, 6]
-    e2 = lines[m, 8] * u + lines[m, 9] * v + lines[m, 10]
-    return e0 >= -lines[m, 3] and e1 >= -lines[m, 7] and e2 >= -lines[m, 11]
+    """``inside_lines`` of candidate ``m``'s row of ``lines``."""
+    return inside_lines(lines_of(lines, m), u, v)
 
 
 @njit(cache=True, inline="always")

@@ -49,7 +49,7 @@ from ..kernels.methods import DEFAULT_METHOD, dtype_of, method_code, method_hit
 from ..kernels.mt import intersect
 from . import threads
 from .binning import bin_faces, sub_index
-from .frustum import cull_faces, face_regions, pretest
+from .frustum import cull_faces, face_regions, inside_lines, lines_of, pretest
 from .views import pinhole_rect, scattered_pixels
 
 TILE = 8
@@ -307,21 +307,10 @@ def _keep_closest(q, f, t, u, v, bt, bf, bu, bv):
 
 
 @njit(cache=True, inline="always")
-def _lines_of(lines, m):
-    """Candidate ``m``'s three edge lines and margins as one tuple, loaded once per (face, cell)."""
-    return (lines[m, 0], lines[m, 1], lines[m, 2], lines[m, 3], lines[m, 4], lines[m, 5], lines[m, 6], lines[m, 7],
-            lines[m, 8], lines[m, 9], lines[m, 10], lines[m, 11])
-
-
-@njit(cache=True, inline="always")
 def _may_hit(ln, u, v, zf, z_hit):
-    """``frustum.pretest`` and the depth early out in one expression without branches: the pixel at (u, v)
-    whose current hit lies at depth ``z_hit`` may hit the face of lines ``ln`` and depth bound ``zf``."""
-    e0 = ln[0] * u + ln[1] * v + ln[2]
-    e1 = ln[4] * u + ln[5] * v + ln[6]
-    e2 = ln[8] * u + ln[9] * v + ln[10]
-    inside = (ln[3] < 0.0) | ((e0 >= -ln[3]) & (e1 >= -ln[7]) & (e2 >= -ln[11]))
-    return inside & (not (zf > z_hit))
+    """``frustum.inside_lines`` and the depth early out in one expression without branches: the pixel at
+    (u, v) whose current hit lies at depth ``z_hit`` may hit the face of lines ``ln`` and depth bound ``zf``."""
+    return inside_lines(ln, u, v) & (not (zf > z_hit))
 
 
 @njit(cache=True)
@@ -392,7 +381,7 @@ def cast_pinhole_tiles(counter, verts, origin, faces, cand, box, zmin, lines, ce
                 f = cand[m]
                 zf = zmin[m] * (1.0 - EARLY_OUT_REL)
                 ax, ay, az, bx, by, bz, cx_, cy_, cz_ = _face_vertices(verts, ox, oy, oz, faces, f)
-                ln = _lines_of(lines, m)
+                ln = lines_of(lines, m)
                 n_sel = 0
                 for j in range(j0, j1 + 1):
                     for i in range(i0, i1 + 1):
@@ -483,7 +472,7 @@ def cast_scattered_cells(counter, verts, origin, faces, cand, box, zmin, lines, 
                 i1 = sub_index(u1, x0, sub, si_first, ns)
                 j0 = sub_index(v0, y0, sub, sj_first, ns)
                 j1 = sub_index(v1, y0, sub, sj_first, ns)
-                ln = _lines_of(lines, m)
+                ln = lines_of(lines, m)
                 # every row's pixels into one list, then one M-T loop: an item spans 3.3 sub-cell rows on
                 # average (the fisheye), and each loop's exit is a mispredicted branch
                 n_sel = 0
