@@ -204,6 +204,9 @@ def run_scene(name, repeat, quick):
             if run is not None:
                 fns[peer] = (lambda r=run: r(o, d))
         best = round_robin(fns, repeat)
+        # the path the timed default casts took (the label and the rule's check): the warm-up forced the BVH
+        # path, which builds the scene's BVH, so a view the rule sends there takes it from then on
+        hits = scene.cast(cam)
         if cam.rays_on_plane:
             pairs, after_cull = box_pairs_per_pixel(scene, cam)
         else:  # views of a direction camera: the pixels lie on no grid

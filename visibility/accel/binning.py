@@ -2,7 +2,8 @@
 
 Cells form a regular grid: cell (i, j) covers ``[x0 + i cell, x0 + (i + 1) cell) x [y0 + j cell, ...)``. For
 a pinhole view the cells are the image's TILE x TILE pixel tiles (``x0 = y0 = -0.5``, ``cell = TILE``); for
-a distorted view they are cells of the undistorted plane holding ~TILE^2 pixels each on average.
+a distorted view they are cells of the undistorted plane holding ~``views.SCATTERED_CELL_PIXELS`` pixels
+each on average.
 
 A face is listed in every cell its box touches, except those its outline misses: a cell wholly outside one
 of its edge lines (``frustum.rect_outside``, the tile/edge test of binning rasterizers) holds no ray that
@@ -110,7 +111,7 @@ def bin_faces(box, keep, lines, x0, y0, cell, nx, ny):
 
 #: A scattered view's cell is split into S x S sub-cells, S the smallest power of two (at most
 #: ``SUB_MAX``) that leaves at most ``SUB_PIXELS`` pixels per sub-cell on average: a face then reads
-#: only the rows of sub-cells its box meets. A cell of ~64 pixels gets 8 x 8; a fisheye's rim or an
+#: only the rows of sub-cells its box meets. A cell of ~256 pixels gets 16 x 16; a fisheye's rim or an
 #: equirectangular image's poles, which crowd thousands of pixels into one cell, get more. (2 against 4
 #: and 8 pixels: the fisheye inside nefertiti's loop 31-35 ms against 33-36 and 38-39 ms, and 36-44 ms
 #: with the quadtrees of 16-pixel leaves this replaced.)

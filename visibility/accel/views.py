@@ -16,9 +16,13 @@ import numpy as np
 from .binning import sort_pixels_into_cells
 
 RECT_PAD_PX = 0.5
-#: Pixels per cell of a scattered view, on average over its undistorted extent (16 and 8 were slower:
-#: more faces binned, for fewer box tests).
-SCATTERED_CELL_PIXELS = 64
+#: Pixels per cell of a scattered view, on average over its undistorted extent. A face reads only the
+#: pixels of the ~2-pixel sub-cells its box meets (``binning.SUB_PIXELS``), whatever the cell's size, so
+#: larger cells mostly mean fewer (face, cell) items: 256 against 64, one process alternating, the same
+#: bits: the panorama 108.3 -> 96.2 and 90.7 -> 75.9 ms, the fisheye 36.6 -> 34.5, 34.7 -> 32.7 and
+#: 37.4 -> 34.2, the OpenCV-lens room 43.7 -> 40.9, 28.8 -> 28.1 and 55.2 -> 50.9, the fox-lens views within
+#: -8 .. +0 % (medians of 20 on the room); 512 was no faster than 256; 16 and 8 were slower than 64.
+SCATTERED_CELL_PIXELS = 256
 
 
 def pinhole_rect(width, height) -> np.ndarray:
