@@ -195,8 +195,6 @@ def run_scene(name, repeat, quick):
     for cam in sc.cameras:
         origins, dirs, valid = cam.pixel_rays()
         o, d = origins[valid], dirs[valid]
-        hits = scene.cast(cam)
-        ours = hits.face_id.ravel()[valid].astype(np.int64)
         fns = {"ours": lambda: scene.cast(cam),
                "tiles": lambda: scene.cast(cam, path="tiles"),
                "bvh": lambda: scene.cast(cam, path="bvh")}
@@ -207,6 +205,7 @@ def run_scene(name, repeat, quick):
         # the path the timed default casts took (the label and the rule's check): the warm-up forced the BVH
         # path, which builds the scene's BVH, so a view the rule sends there takes it from then on
         hits = scene.cast(cam)
+        ours = hits.face_id.ravel()[valid].astype(np.int64)
         if cam.rays_on_plane:
             pairs, after_cull = box_pairs_per_pixel(scene, cam)
         else:  # views of a direction camera: the pixels lie on no grid
